@@ -1,0 +1,42 @@
+# Two entry points do all set-up on a fresh machine:
+#   make run    - the main job (today: the paper's scenario, table + plot)
+#   make test   - lint, types and the full test suite (what CI runs)
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+OUT    ?= out
+
+.PHONY: install run test lint types pytest bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+run: install
+	mkdir -p $(OUT)
+	$(BIN)/aislesight replay --layout examples/paper/layout.json \
+		--trajectory examples/paper/trajectory.csv --format table --plot $(OUT)/paper-scenario.png
+	@echo "plot written to $(OUT)/paper-scenario.png"
+
+lint: install
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+types: install
+	$(BIN)/mypy
+
+pytest: install
+	$(BIN)/pytest
+
+test: lint types pytest
+
+bench: install
+	$(BIN)/python bench/policy_build.py
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -1,0 +1,1 @@
+"""The ``aislesight`` command line."""

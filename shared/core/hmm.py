@@ -1,0 +1,129 @@
+"""The desire HMM: ``N`` goal states, ``unknown`` and ``irrational``; Viterbi step by step.
+
+Hidden-state order: goals ``0..N-1``, then ``unknown`` (index ``N``), then ``irrational``
+(index ``N + 1``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.params import HmmParams
+
+FloatArray = npt.NDArray[np.float64]
+UNKNOWN = "unknown"
+IRRATIONAL = "irrational"
+
+
+def hidden_state_names(goal_ids: tuple[str, ...]) -> tuple[str, ...]:
+    """Names of the ``N + 2`` hidden states, in index order."""
+    return (*goal_ids, UNKNOWN, IRRATIONAL)
+
+
+def transition_matrix(n_goals: int, p: HmmParams) -> FloatArray:
+    """``(N+2, N+2)`` row-stochastic matrix generalising the paper's eq. (8).
+
+    >>> transition_matrix(3, HmmParams()).round(2)[3].tolist()
+    [0.1, 0.1, 0.1, 0.65, 0.05]
+    """
+    if n_goals < 1:
+        raise ValueError(f"need at least one goal, got {n_goals}")
+    n = n_goals
+    t = np.zeros((n + 2, n + 2))
+    t[np.arange(n), np.arange(n)] = p.goal_stay
+    t[:n, n] = p.goal_to_unknown
+    t[n, :n] = p.unknown_to_goals / n
+    t[n, n] = p.unknown_stay
+    t[n, n + 1] = p.unknown_to_irrational
+    t[n + 1, n + 1] = p.irrational_stay
+    t[n + 1, n] = p.irrational_to_unknown
+    return t
+
+
+def initial_delta(n_goals: int) -> FloatArray:
+    """The paper's eq. (11): all mass on ``unknown``."""
+    d = np.zeros(n_goals + 2)
+    d[n_goals] = 1.0
+    return d
+
+
+def phi(recent: FloatArray) -> float:
+    """Maximum over goals of the mean of the recent observation vectors.
+
+    Args:
+        recent: ``(W, N)`` the last ``W <= window`` observation vectors, current one included.
+    """
+    return float(np.asarray(recent).mean(axis=0).max())
+
+
+def emission_row(o: FloatArray, phi_value: float, p: HmmParams) -> FloatArray:
+    """The paper's eq. (10): ``B'``, normalised to sum 1.
+
+    Args:
+        o: ``(N,)`` current observation vector.
+        phi_value: :func:`phi` of the recent observations.
+
+    Returns:
+        ``(N+2,)`` emission probabilities of each hidden state.
+    """
+    o = np.asarray(o, dtype=np.float64)
+    if phi_value > p.phi_threshold:
+        row = np.concatenate([np.tanh(o), [np.tanh(p.unknown_emission_rational), 0.0]])
+    else:
+        row = np.concatenate(
+            [np.tanh(o / 2.0), [np.tanh(p.unknown_emission_irrational), np.tanh(1.0 - phi_value)]]
+        )
+    out: FloatArray = row / row.sum()
+    return out
+
+
+@dataclass(frozen=True)
+class ViterbiStep:
+    """One Viterbi update.
+
+    Attributes:
+        delta: ``(N+2,)`` normalised ``delta_t``, the desire estimate.
+        backpointer: ``(N+2,)`` int, the argmax predecessor of each hidden state.
+        emission: ``(N+2,)`` the normalised emission row ``B'_t``.
+    """
+
+    delta: FloatArray
+    backpointer: npt.NDArray[np.int64]
+    emission: FloatArray
+
+
+def viterbi_step(delta: FloatArray, transition: FloatArray, emission: FloatArray) -> ViterbiStep:
+    """``delta_t(i) = max_j delta_{t-1}(j) T(j, i) B'_t(i)``, normalised to sum 1.
+
+    Args:
+        delta: ``(N+2,)`` previous normalised ``delta``.
+        transition: ``(N+2, N+2)`` transition matrix.
+        emission: ``(N+2,)`` emission row.
+    """
+    scores = delta[:, None] * transition  # (j, i)
+    back = np.argmax(scores, axis=0)
+    d = scores[back, np.arange(scores.shape[1])] * emission
+    total = d.sum()
+    if not total > 0.0:
+        raise ValueError("Viterbi step lost all probability mass (emission zero everywhere)")
+    return ViterbiStep(delta=d / total, backpointer=back, emission=emission)
+
+
+def viterbi_path(backpointers: list[npt.NDArray[np.int64]], last_delta: FloatArray) -> list[int]:
+    """Most probable hidden-state sequence, one index per step (oldest first).
+
+    Args:
+        backpointers: ``backpointer`` of every step, oldest first.
+        last_delta: ``delta`` after the last step.
+    """
+    if not backpointers:
+        return []
+    state = int(np.argmax(last_delta))
+    path = [state]
+    for back in reversed(backpointers[1:]):
+        state = int(back[state])
+        path.append(state)
+    return path[::-1]

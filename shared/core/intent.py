@@ -1,0 +1,180 @@
+"""Online intention recognition: ``advance(model, track, pose) -> (track, estimates)``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.hmm import (
+    emission_row,
+    hidden_state_names,
+    initial_delta,
+    phi,
+    transition_matrix,
+    viterbi_step,
+)
+from shared.core.layout import Layout
+from shared.core.motion import MotionState, Pose, Rejection, Step, ingest_pose
+from shared.core.observation import observe_state
+from shared.core.params import HmmParams, TrackingParams
+from shared.core.policy import PolicyTables
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class IntentModel:
+    """Everything fixed while tracking on one layout.
+
+    Attributes:
+        layout: The active layout.
+        tables: Its policy tables (same goals, same order).
+        hmm: HMM constants.
+        tracking: Pose-to-action rules.
+        transition: ``(N+2, N+2)`` HMM transition matrix (derived).
+    """
+
+    layout: Layout
+    tables: PolicyTables
+    hmm: HmmParams = field(default_factory=HmmParams)
+    tracking: TrackingParams = field(default_factory=TrackingParams)
+    transition: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.tables.goal_ids != self.layout.goal_ids:
+            raise ValueError(
+                f"tables are for goals {self.tables.goal_ids}, layout has {self.layout.goal_ids}"
+            )
+        if self.tables.n_states != self.layout.n_states:
+            raise ValueError(
+                f"tables have {self.tables.n_states} states, layout has {self.layout.n_states}"
+            )
+        t = transition_matrix(len(self.layout.goals), self.hmm)
+        t.setflags(write=False)
+        object.__setattr__(self, "transition", t)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Hidden-state names: goals, ``unknown``, ``irrational``."""
+        return hidden_state_names(self.layout.goal_ids)
+
+
+@dataclass(frozen=True, eq=False)
+class Belief:
+    """A worker's HMM belief.
+
+    Attributes:
+        delta: ``(N+2,)`` normalised Viterbi scores (the desire estimate).
+        recent: The last ``<= window`` observation vectors, oldest first, each ``(N,)``.
+        step: HMM steps taken so far.
+    """
+
+    delta: FloatArray
+    recent: tuple[FloatArray, ...] = ()
+    step: int = 0
+
+
+def initial_belief(n_goals: int) -> Belief:
+    """All mass on ``unknown``, no observations."""
+    return Belief(delta=initial_delta(n_goals))
+
+
+@dataclass(frozen=True, eq=False)
+class Track:
+    """One worker: motion state plus belief."""
+
+    motion: MotionState
+    belief: Belief
+
+
+def new_track(model: IntentModel) -> Track:
+    """A worker never seen before."""
+    return Track(motion=MotionState(), belief=initial_belief(len(model.layout.goals)))
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """The result of one HMM step.
+
+    Attributes:
+        step: 1-based step number of this worker.
+        motion: The recognised action and the states around it.
+        observation: ``(N,)`` the observation vector ``O``.
+        consistent: ``(N,)`` consistency with each hypothesis.
+        phi: Mean-of-recent maximum used by the emission row.
+        emission: ``(N+2,)`` the emission row ``B'``.
+        probabilities: ``(N+2,)`` the desire estimate (normalised ``delta``).
+        backpointer: ``(N+2,)`` Viterbi backpointers of this step.
+        most_likely: Name of the most probable hidden state now.
+    """
+
+    step: int
+    motion: Step
+    observation: FloatArray
+    consistent: npt.NDArray[np.bool_]
+    phi: float
+    emission: FloatArray
+    probabilities: FloatArray
+    backpointer: npt.NDArray[np.int64]
+    most_likely: str
+
+
+def update_belief(
+    model: IntentModel, belief: Belief, o: FloatArray
+) -> tuple[Belief, float, FloatArray, npt.NDArray[np.int64]]:
+    """One HMM step on observation vector ``o`` ``(N,)``.
+
+    Returns:
+        ``(belief, phi, emission, backpointer)``.
+    """
+    recent = (*belief.recent, o)[-model.hmm.window :]
+    phi_value = phi(np.stack(recent))
+    emission = emission_row(o, phi_value, model.hmm)
+    vs = viterbi_step(belief.delta, model.transition, emission)
+    return (
+        Belief(delta=vs.delta, recent=recent, step=belief.step + 1),
+        phi_value,
+        emission,
+        vs.backpointer,
+    )
+
+
+def apply_step(model: IntentModel, belief: Belief, motion_step: Step) -> tuple[Belief, Estimate]:
+    """Observe one recognised action and update the belief."""
+    state = model.layout.state_of(*motion_step.cell, motion_step.heading)
+    obs = observe_state(model.tables.q, model.tables.reachable, state, motion_step.action)
+    new_belief, phi_value, emission, back = update_belief(model, belief, obs.o)
+    names = model.state_names
+    return new_belief, Estimate(
+        step=new_belief.step,
+        motion=motion_step,
+        observation=obs.o,
+        consistent=obs.consistent,
+        phi=phi_value,
+        emission=emission,
+        probabilities=new_belief.delta,
+        backpointer=back,
+        most_likely=names[int(np.argmax(new_belief.delta))],
+    )
+
+
+def advance(
+    model: IntentModel, track: Track, pose: Pose
+) -> tuple[Track, list[Estimate], Rejection | None]:
+    """Feed one pose sample of a worker.
+
+    Returns:
+        ``(track, estimates, rejection)``: one estimate per recognised action, in order. On
+        rejection the track is returned unchanged.
+    """
+    motion, steps, rejection = ingest_pose(model.layout, model.tracking, track.motion, pose)
+    if rejection is not None:
+        return track, [], rejection
+    belief = track.belief
+    estimates: list[Estimate] = []
+    for s in steps:
+        belief, est = apply_step(model, belief, s)
+        estimates.append(est)
+    return replace(track, motion=motion, belief=belief), estimates, None

@@ -1,0 +1,161 @@
+"""The action-validation MDP: rewards, transitions and value iteration, all goals at once.
+
+States are ``s = 8 c + k`` over free cells ``c`` and heading indices ``k``. Under hypothesis
+``g`` the goal's states are terminal: entering them (by any action, turns and ``stay``
+included) earns ``goal_reward`` and nothing follows (``V = 0``). Every other entered state
+``s'`` earns ``-(eps_r + |theta_g(s') - theta_k(s')|)``.
+
+Transitions are a successor table ``next_state[S, 7]`` (the state each *realised* action leads
+to; a move into a rack or off the map realises as ``stay``) combined with the ``(7, 7)`` slip
+matrix, so a Bellman backup is one gather and one small matrix product:
+
+    Q[g, s, a] = sum_b T[a, b] (R[g, next[s, b]] + gamma V[g, next[s, b]])
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.actions import MOVE_DELTAS, N_ACTIONS, Action
+from shared.core.layout import N_HEADINGS, IntArray, Layout, neighbour_table
+from shared.core.params import ModelParams
+from shared.core.planning import average_orientation, distance_fields, summarise_paths
+from shared.core.visibility import angle_diff, heading_angle
+
+FloatArray = npt.NDArray[np.float64]
+Progress = Callable[[str, float], None]
+
+
+def next_state_table(layout: Layout) -> IntArray:
+    """``(S, 7)`` int: the state reached when action ``b`` is *realised* in state ``s``.
+
+    Moves into racks or off the map stay in place; turns change ``k`` by -1 (cw) / +1 (ccw).
+    """
+    nbr = neighbour_table(layout)
+    n_cells = layout.n_cells
+    c = np.repeat(np.arange(n_cells), N_HEADINGS)
+    k = np.tile(np.arange(N_HEADINGS), n_cells)
+    s = c * N_HEADINGS + k
+    table = np.empty((layout.n_states, N_ACTIONS), dtype=np.int64)
+    for a in range(len(MOVE_DELTAS)):
+        target = nbr[c, a]
+        table[:, a] = np.where(target >= 0, target * N_HEADINGS + k, s)
+    table[:, Action.TURN_CW] = c * N_HEADINGS + (k - 1) % N_HEADINGS
+    table[:, Action.TURN_CCW] = c * N_HEADINGS + (k + 1) % N_HEADINGS
+    table[:, Action.STAY] = s
+    return table
+
+
+def goal_state_mask(layout: Layout) -> npt.NDArray[np.bool_]:
+    """``(G, S)`` bool: the terminal states of each hypothesis (its goal cell, all headings)."""
+    mask = np.zeros((len(layout.goals), layout.n_states), dtype=bool)
+    for g, c in enumerate(layout.goal_cells):
+        mask[g, c * N_HEADINGS : (c + 1) * N_HEADINGS] = True
+    return mask
+
+
+def goal_orientations(layout: Layout, params: ModelParams) -> FloatArray:
+    """``(G, S)`` float: average orientation of the visible vision-biased path (eq. 2), rad."""
+    states = np.arange(layout.n_states)
+    out = np.empty((len(layout.goals), layout.n_states))
+    for g in range(len(layout.goals)):
+        out[g] = average_orientation(summarise_paths(layout, params, g, states), states)
+    return out
+
+
+def rewards(layout: Layout, params: ModelParams, theta_goal: FloatArray) -> FloatArray:
+    """``(G, S)`` float: reward for *entering* each state under each hypothesis (eq. 5)."""
+    k = np.tile(np.arange(N_HEADINGS), layout.n_cells)
+    r = -(params.eps_r + angle_diff(theta_goal, heading_angle(k)[None, :]))
+    r[goal_state_mask(layout)] = params.goal_reward
+    return r
+
+
+@dataclass(frozen=True)
+class ValueResult:
+    """Converged values.
+
+    Attributes:
+        v: ``(G, S)`` float, state values (0 on terminal states).
+        iterations: Sweeps until the summed absolute change fell below ``eta``.
+        residual: The last summed absolute change.
+    """
+
+    v: FloatArray
+    iterations: int
+    residual: float
+
+
+def q_values(
+    next_state: IntArray, slip: FloatArray, r: FloatArray, v: FloatArray, gamma: float
+) -> FloatArray:
+    """``(G, S, 7)`` expected value gain ``E[V | a]`` of each intended action (eq. 6's argument)."""
+    w = r + gamma * v  # (G, S): value of entering each state
+    return np.asarray(w[:, next_state] @ slip.T)
+
+
+def value_iteration(
+    next_state: IntArray,
+    slip: FloatArray,
+    r: FloatArray,
+    terminal: npt.NDArray[np.bool_],
+    params: ModelParams,
+    progress: Progress | None = None,
+    unreachable: npt.NDArray[np.bool_] | None = None,
+) -> ValueResult:
+    """Bellman iteration (eq. 6) for all hypotheses until ``sum |V_j - V_{j-1}| < eta``.
+
+    Args:
+        next_state: ``(S, 7)`` realised-action successor table.
+        slip: ``(7, 7)`` realisation matrix.
+        r: ``(G, S)`` entry rewards.
+        terminal: ``(G, S)`` terminal-state mask (values held at 0).
+        unreachable: Optional ``(G, S)`` mask of states that cannot reach the goal; their
+            values are set to the closed-form fixed point ``r / (1 - gamma)`` and held (their
+            entry rewards are all ``-(eps_r + pi)``, so this is exact).
+    """
+    v = np.zeros_like(r)
+    held = terminal.copy()
+    if unreachable is not None:
+        # A component that cannot reach the goal sees no path anywhere, so every entered
+        # state costs the same and the fixed point is known in closed form.
+        v[unreachable] = r[unreachable] / (1.0 - params.gamma)
+        held |= unreachable
+    v_held = v[held]
+    wn = np.empty((r.shape[0], r.shape[1], N_ACTIONS))
+    residual = math.inf
+    # Reference scale for progress: log of the residual shrinks linearly at rate log(gamma).
+    first: float | None = None
+    for it in range(1, params.max_iterations + 1):
+        w = r + params.gamma * v
+        np.take(w, next_state, axis=1, out=wn)
+        v_new = (wn @ slip.T).max(axis=2)
+        v_new[held] = v_held
+        residual = float(np.abs(v_new - v).sum())
+        v = v_new
+        if progress is not None:
+            first = residual if first is None else first
+            if first > 0 and residual > 0:
+                done = math.log(first / residual) / max(math.log(first / params.eta), 1e-12)
+                progress("value iteration", min(1.0, max(0.0, done)))
+        if residual < params.eta:
+            return ValueResult(v=v, iterations=it, residual=residual)
+    raise ValueError(
+        f"value iteration did not converge in {params.max_iterations} sweeps "
+        f"(residual {residual:.3g} >= eta {params.eta})"
+    )
+
+
+def reachable_cells(layout: Layout) -> npt.NDArray[np.bool_]:
+    """``(G, C)`` bool: a path exists from cell ``c`` to goal ``g``."""
+    return distance_fields(layout) >= 0
+
+
+def unreachable_states(layout: Layout) -> npt.NDArray[np.bool_]:
+    """``(G, S)`` bool: states whose cell cannot reach the goal."""
+    return np.repeat(~reachable_cells(layout), N_HEADINGS, axis=1)

@@ -1,0 +1,321 @@
+"""From pose samples to discrete actions.
+
+A pose ``(t_s, x_m, y_m, heading_rad)`` maps to a cell through the layout's cell size and origin
+and to the nearest of the 8 headings. Rules (documented in ``docs/model.md``):
+
+* **Hysteresis.** The cell changes only once the pose is more than ``cell_hysteresis`` of a
+  cell beyond the current cell's edge; the heading index changes only once the heading is more
+  than ``22.5 deg + heading_hysteresis_deg`` from the current index. Noise at a boundary
+  therefore never flaps.
+* **Decomposition.** A change of discrete state becomes the turns first (shortest direction; a
+  half turn goes counter-clockwise), then the moves of the shortest 4-connected walk through free
+  cells (ties broken by the order ``up, down, left, right``).
+* **Stay.** No change for ``stay_after_s`` becomes one ``stay``; a longer gap becomes one
+  ``stay`` per whole interval, at most ``max_stays_per_gap``.
+* **Rejection.** Non-finite values, time not increasing, a pose off the map or inside a rack,
+  or a jump faster than ``max_speed_mps`` (plus one cell) is rejected with a reason; the state
+  is left exactly as it was.
+* **Heading from motion.** A missing heading is taken from the direction of the displacement
+  since the last reference point once it exceeds ``min_motion_m``; until a heading is known the
+  worker's state is not established and no action is emitted.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, replace
+
+from shared.core.actions import MOVE_DELTAS, MOVES, Action
+from shared.core.layout import N_HEADINGS, Layout
+from shared.core.params import TrackingParams
+
+SECTOR = math.pi / 4.0
+
+
+@dataclass(frozen=True)
+class Pose:
+    """One pose sample in the layout's metric frame.
+
+    Attributes:
+        t_s: Time, seconds.
+        x_m: Position east, metres.
+        y_m: Position north, metres.
+        heading_rad: Heading, radians, 0 = +x, counter-clockwise; ``None`` = unknown.
+    """
+
+    t_s: float
+    x_m: float
+    y_m: float
+    heading_rad: float | None = None
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """Why one pose was not used.
+
+    Attributes:
+        code: Machine-readable reason (``off_map``, ``in_rack``, ``jump``, ...).
+        message: Human-readable explanation with the numbers.
+    """
+
+    code: str
+    message: str
+
+
+@dataclass(frozen=True)
+class Step:
+    """One discrete action recognised from the poses.
+
+    Attributes:
+        t_s: Time the worker was first seen in the state the action was taken from.
+        detected_t_s: Time of the pose sample that revealed the action.
+        cell: ``(x, y)`` before the action; ``heading``: index before the action.
+        next_cell: ``(x, y)`` after; ``next_heading``: index after.
+        action: The action.
+    """
+
+    t_s: float
+    detected_t_s: float
+    cell: tuple[int, int]
+    heading: int
+    next_cell: tuple[int, int]
+    next_heading: int
+    action: Action
+
+
+@dataclass(frozen=True)
+class MotionState:
+    """A worker's discrete motion state (all ``None`` before the first accepted pose).
+
+    Attributes:
+        cell: Current cell ``(x, y)``.
+        heading: Current heading index, ``None`` until a heading is known.
+        since_t_s: Time the current discrete state was established.
+        last_t_s, last_x_m, last_y_m: The last accepted pose.
+        ref_x_m, ref_y_m: Reference point for heading from motion.
+    """
+
+    cell: tuple[int, int] | None = None
+    heading: int | None = None
+    since_t_s: float = 0.0
+    last_t_s: float | None = None
+    last_x_m: float = 0.0
+    last_y_m: float = 0.0
+    ref_x_m: float = 0.0
+    ref_y_m: float = 0.0
+
+
+def pose_cell(layout: Layout, x_m: float, y_m: float) -> tuple[int, int]:
+    """The cell containing a metric point (may be off the map)."""
+    cs = layout.cell_size_m
+    return (
+        math.floor((x_m - layout.origin_m[0]) / cs),
+        math.floor((y_m - layout.origin_m[1]) / cs),
+    )
+
+
+def nearest_heading(heading_rad: float) -> int:
+    """Index ``k`` of the nearest of the 8 headings (ties round half to even)."""
+    return round(heading_rad / SECTOR) % N_HEADINGS
+
+
+def _check_pose(layout: Layout, p: TrackingParams, st: MotionState, pose: Pose) -> Rejection | None:
+    values = (pose.t_s, pose.x_m, pose.y_m)
+    if not all(math.isfinite(v) for v in values) or (
+        pose.heading_rad is not None and not math.isfinite(pose.heading_rad)
+    ):
+        return Rejection("invalid_value", f"non-finite value in pose {pose}")
+    cx, cy = pose_cell(layout, pose.x_m, pose.y_m)
+    if not layout.in_bounds(cx, cy):
+        return Rejection(
+            "off_map",
+            f"pose ({pose.x_m:.3f}, {pose.y_m:.3f}) m is off the map (cell ({cx}, {cy}) outside "
+            f"{layout.width}x{layout.height})",
+        )
+    if not layout.free[cy, cx]:
+        return Rejection(
+            "in_rack",
+            f"pose ({pose.x_m:.3f}, {pose.y_m:.3f}) m is inside a rack "
+            f"(cell ({cx}, {cy}) is blocked)",
+        )
+    if st.last_t_s is not None:
+        dt = pose.t_s - st.last_t_s
+        if dt <= 0.0:
+            return Rejection(
+                "time_not_increasing",
+                f"t_s {pose.t_s} is not after the previous sample's {st.last_t_s}",
+            )
+        dist = math.hypot(pose.x_m - st.last_x_m, pose.y_m - st.last_y_m)
+        limit = p.max_speed_mps * dt + layout.cell_size_m
+        if dist > limit:
+            return Rejection(
+                "jump",
+                f"moved {dist:.2f} m in {dt:.3f} s (limit {limit:.2f} m at {p.max_speed_mps} m/s)",
+            )
+    return None
+
+
+def _hysteresis_cell(
+    layout: Layout, p: TrackingParams, current: tuple[int, int], pose: Pose
+) -> tuple[int, int]:
+    raw = pose_cell(layout, pose.x_m, pose.y_m)
+    if raw == current:
+        return current
+    cs = layout.cell_size_m
+    margin = p.cell_hysteresis * cs
+    x0 = layout.origin_m[0] + current[0] * cs - margin
+    y0 = layout.origin_m[1] + current[1] * cs - margin
+    inside = x0 <= pose.x_m <= x0 + cs + 2 * margin and y0 <= pose.y_m <= y0 + cs + 2 * margin
+    return current if inside else raw
+
+
+def _hysteresis_heading(p: TrackingParams, current: int | None, heading_rad: float) -> int:
+    k = nearest_heading(heading_rad)
+    if current is None or k == current:
+        return k
+    d = abs((heading_rad - current * SECTOR + math.pi) % (2 * math.pi) - math.pi)
+    return k if d > SECTOR / 2 + math.radians(p.heading_hysteresis_deg) else current
+
+
+def turn_actions(k0: int, k1: int) -> list[Action]:
+    """Shortest turn sequence from heading ``k0`` to ``k1`` (a half turn goes ccw)."""
+    ccw = (k1 - k0) % N_HEADINGS
+    if ccw == 0:
+        return []
+    if ccw <= 4:
+        return [Action.TURN_CCW] * ccw
+    return [Action.TURN_CW] * (N_HEADINGS - ccw)
+
+
+def walk_actions(
+    layout: Layout, a: tuple[int, int], b: tuple[int, int], max_len: int
+) -> list[Action] | None:
+    """Shortest 4-connected walk through free cells from ``a`` to ``b`` as move actions.
+
+    Breadth-first with neighbours in the order ``up, down, left, right`` (so the walk is
+    deterministic); ``None`` when no walk of at most ``max_len`` moves exists.
+    """
+    if a == b:
+        return []
+    parent: dict[tuple[int, int], tuple[tuple[int, int], Action]] = {}
+    frontier = deque([(a, 0)])
+    seen = {a}
+    while frontier:
+        cell, depth = frontier.popleft()
+        if depth >= max_len:
+            continue
+        for action, (dx, dy) in zip(MOVES, MOVE_DELTAS, strict=True):
+            nxt = (cell[0] + dx, cell[1] + dy)
+            if nxt in seen or not layout.is_free(*nxt):
+                continue
+            seen.add(nxt)
+            parent[nxt] = (cell, action)
+            if nxt == b:
+                out: list[Action] = []
+                while nxt != a:
+                    nxt, act = parent[nxt]
+                    out.append(act)
+                return out[::-1]
+            frontier.append((nxt, depth + 1))
+    return None
+
+
+def _steps_for_change(
+    layout: Layout, st: MotionState, cell: tuple[int, int], k: int, t_s: float, max_len: int
+) -> list[Step] | None:
+    assert st.cell is not None and st.heading is not None
+    moves = walk_actions(layout, st.cell, cell, max_len)
+    if moves is None:
+        return None
+    steps: list[Step] = []
+    cur_cell, cur_k = st.cell, st.heading
+    for action in turn_actions(st.heading, k) + moves:
+        nxt_cell, nxt_k = cur_cell, cur_k
+        if action in MOVES:
+            dx, dy = MOVE_DELTAS[int(action)]
+            nxt_cell = (cur_cell[0] + dx, cur_cell[1] + dy)
+        else:
+            nxt_k = (cur_k + (1 if action is Action.TURN_CCW else -1)) % N_HEADINGS
+        started = st.since_t_s if not steps else t_s
+        steps.append(Step(started, t_s, cur_cell, cur_k, nxt_cell, nxt_k, action))
+        cur_cell, cur_k = nxt_cell, nxt_k
+    return steps
+
+
+def _stay_steps(p: TrackingParams, st: MotionState, t_s: float) -> tuple[list[Step], float]:
+    assert st.cell is not None and st.heading is not None
+    n = math.floor((t_s - st.since_t_s) / p.stay_after_s + 1e-9)
+    if n <= 0:
+        return [], st.since_t_s
+    n_emit = min(n, p.max_stays_per_gap)
+    steps = [
+        Step(
+            st.since_t_s + i * p.stay_after_s,
+            t_s,
+            st.cell,
+            st.heading,
+            st.cell,
+            st.heading,
+            Action.STAY,
+        )
+        for i in range(n_emit)
+    ]
+    since = st.since_t_s + n * p.stay_after_s if n == n_emit else t_s
+    return steps, since
+
+
+def ingest_pose(
+    layout: Layout, p: TrackingParams, st: MotionState, pose: Pose
+) -> tuple[MotionState, list[Step], Rejection | None]:
+    """Advance a worker's motion state by one pose sample.
+
+    Returns:
+        ``(state, steps, rejection)``. On rejection the returned state is ``st`` unchanged and
+        ``steps`` is empty.
+    """
+    bad = _check_pose(layout, p, st, pose)
+    if bad is not None:
+        return st, [], bad
+    heading = pose.heading_rad
+    ref_x, ref_y = st.ref_x_m, st.ref_y_m
+    if st.last_t_s is None:
+        ref_x, ref_y = pose.x_m, pose.y_m
+    if heading is None:
+        dx, dy = pose.x_m - ref_x, pose.y_m - ref_y
+        if math.hypot(dx, dy) >= p.min_motion_m:
+            heading = math.atan2(dy, dx)
+            ref_x, ref_y = pose.x_m, pose.y_m
+    else:
+        ref_x, ref_y = pose.x_m, pose.y_m
+    moved = replace(
+        st, last_t_s=pose.t_s, last_x_m=pose.x_m, last_y_m=pose.y_m, ref_x_m=ref_x, ref_y_m=ref_y
+    )
+    if st.cell is None or st.heading is None:
+        cell = (
+            pose_cell(layout, pose.x_m, pose.y_m)
+            if st.cell is None
+            else _hysteresis_cell(layout, p, st.cell, pose)
+        )
+        k = None if heading is None else nearest_heading(heading)
+        return replace(moved, cell=cell, heading=k, since_t_s=pose.t_s), [], None
+    cell = _hysteresis_cell(layout, p, st.cell, pose)
+    k = st.heading if heading is None else _hysteresis_heading(p, st.heading, heading)
+    if (cell, k) == (st.cell, st.heading):
+        steps, since = _stay_steps(p, st, pose.t_s)
+        return replace(moved, since_t_s=since), steps, None
+    assert st.last_t_s is not None
+    reach_m = p.max_speed_mps * (pose.t_s - st.last_t_s) + layout.cell_size_m
+    max_len = 2 * math.ceil(reach_m / layout.cell_size_m) + 2
+    steps_or_none = _steps_for_change(layout, st, cell, k, pose.t_s, max_len)
+    if steps_or_none is None:
+        return (
+            st,
+            [],
+            Rejection(
+                "unreachable_step",
+                f"no walk of at most {max_len} cells from cell {st.cell} to {cell} "
+                "through free cells",
+            ),
+        )
+    return replace(moved, cell=cell, heading=k, since_t_s=pose.t_s), steps_or_none, None

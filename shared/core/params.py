@@ -1,0 +1,135 @@
+"""Model parameters: frozen records with the paper's values or our documented defaults."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Parameters of the offline MDP build (vision, planning, rewards, value iteration).
+
+    Attributes:
+        fov_deg: Field of view, degrees, centred on the heading (paper: not given; 120).
+        vision_range_m: Sight range in metres between cell centres; ``None`` = unlimited.
+        slip_eps: Slip probability of the 7x7 realisation matrix (paper: 0.1).
+        gamma: Discount factor of value iteration (paper: not given; see ``docs/model.md``).
+        eps_r: Base cost of every action in the reward ``-(eps_r + |dtheta|)`` (paper: "a small
+            number"; see ``docs/model.md``).
+        eta: Value-iteration stop threshold on the summed absolute change (paper: 0.01).
+        max_iterations: Safety cap on value-iteration sweeps.
+        goal_reward: Reward on entering the goal (paper: pi).
+    """
+
+    fov_deg: float = 120.0
+    vision_range_m: float | None = None
+    slip_eps: float = 0.1
+    gamma: float = 0.999
+    eps_r: float = 3.0
+    eta: float = 0.01
+    max_iterations: int = 100_000
+    goal_reward: float = math.pi
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.fov_deg <= 360.0:
+            raise ValueError(f"fov_deg must be in (0, 360], got {self.fov_deg}")
+        if self.vision_range_m is not None and not self.vision_range_m > 0.0:
+            raise ValueError(f"vision_range_m must be positive or None, got {self.vision_range_m}")
+        if not 0.0 <= self.slip_eps <= 0.5:
+            raise ValueError(f"slip_eps must be in [0, 0.5], got {self.slip_eps}")
+        if not 0.0 < self.gamma < 1.0:
+            raise ValueError(f"gamma must be in (0, 1), got {self.gamma}")
+        if not self.eps_r >= 0.0:
+            raise ValueError(f"eps_r must be >= 0, got {self.eps_r}")
+        if not self.eta > 0.0:
+            raise ValueError(f"eta must be positive, got {self.eta}")
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+
+    @property
+    def fov_rad(self) -> float:
+        """Field of view in radians."""
+        return math.radians(self.fov_deg)
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain mapping of every field (for hashing and display)."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class HmmParams:
+    """Hidden-Markov-model constants (the paper's Fig. 5 values).
+
+    Attributes:
+        goal_stay: P(goal -> same goal) (paper: 0.8).
+        goal_to_unknown: P(goal -> unknown) (paper: alpha = 0.2).
+        unknown_stay: P(unknown -> unknown) (paper: gamma = 0.65).
+        unknown_to_goals: Total P(unknown -> any goal), split evenly (paper: 3 x beta = 0.3).
+        unknown_to_irrational: P(unknown -> irrational) (paper: 0.05).
+        irrational_stay: P(irrational -> irrational) (paper: 0.9).
+        irrational_to_unknown: P(irrational -> unknown) (paper: delta = 0.1).
+        window: Number of recent observation vectors averaged into phi (paper: 3).
+        phi_threshold: phi above which the agent is taken as goal-directed (paper: 0.5).
+        unknown_emission_rational: tanh argument of the unknown state when phi > threshold (0.55).
+        unknown_emission_irrational: tanh argument of the unknown state otherwise (0.1).
+    """
+
+    goal_stay: float = 0.8
+    goal_to_unknown: float = 0.2
+    unknown_stay: float = 0.65
+    unknown_to_goals: float = 0.3
+    unknown_to_irrational: float = 0.05
+    irrational_stay: float = 0.9
+    irrational_to_unknown: float = 0.1
+    window: int = 3
+    phi_threshold: float = 0.5
+    unknown_emission_rational: float = 0.55
+    unknown_emission_irrational: float = 0.1
+
+    def __post_init__(self) -> None:
+        rows = {
+            "goal": self.goal_stay + self.goal_to_unknown,
+            "unknown": self.unknown_stay + self.unknown_to_goals + self.unknown_to_irrational,
+            "irrational": self.irrational_stay + self.irrational_to_unknown,
+        }
+        for name, total in rows.items():
+            if not math.isclose(total, 1.0, abs_tol=1e-9):
+                raise ValueError(f"HMM transitions out of {name!r} sum to {total}, not 1")
+        if self.window < 1:
+            raise ValueError(f"window must be >= 1, got {self.window}")
+
+
+@dataclass(frozen=True)
+class TrackingParams:
+    """Turning pose samples into discrete actions.
+
+    Attributes:
+        stay_after_s: No change of discrete state for this long becomes one ``stay`` action.
+        max_stays_per_gap: Cap on ``stay`` actions emitted for one long gap between samples.
+        cell_hysteresis: Fraction of a cell a pose must pass beyond the current cell's edge
+            before the cell changes (suppresses flapping at boundaries).
+        heading_hysteresis_deg: Degrees beyond the half-sector (22.5 deg) the heading must turn
+            before the heading index changes.
+        max_speed_mps: Faster apparent motion than this (plus one cell of slack) is a jump.
+        min_motion_m: Displacement needed to take the heading from motion when none is given.
+    """
+
+    stay_after_s: float = 1.0
+    max_stays_per_gap: int = 10
+    cell_hysteresis: float = 0.2
+    heading_hysteresis_deg: float = 5.0
+    max_speed_mps: float = 3.0
+    min_motion_m: float = 0.2
+
+    def __post_init__(self) -> None:
+        if not self.stay_after_s > 0:
+            raise ValueError(f"stay_after_s must be positive, got {self.stay_after_s}")
+        if not 0.0 <= self.cell_hysteresis < 0.5:
+            raise ValueError(f"cell_hysteresis must be in [0, 0.5), got {self.cell_hysteresis}")
+        if not 0.0 <= self.heading_hysteresis_deg < 22.5:
+            raise ValueError("heading_hysteresis_deg must be in [0, 22.5)")
+        if not self.max_speed_mps > 0:
+            raise ValueError(f"max_speed_mps must be positive, got {self.max_speed_mps}")
+        if self.max_stays_per_gap < 1:
+            raise ValueError("max_stays_per_gap must be >= 1")

@@ -1,0 +1,187 @@
+"""Vision-biased shortest paths (the paper's modified A*) and their average orientation.
+
+The paper's A* subtracts a small ``epsilon`` from the heuristic and the step cost of every tile
+the worker sees. With ``epsilon`` small enough to break ties only, the path found is, among the
+shortest 4-connected paths from the worker's cell to the goal, one with the most visible tiles.
+We compute exactly that, for every state at once, by dynamic programming over the shortest-path
+DAG of each goal's distance field:
+
+    best(u) = max over successors v of [vis(v) + best(v)],   best(goal) = 0,
+
+where a successor of ``u`` is a free 4-neighbour one step closer to the goal. Ties are broken by
+the action order ``up, down, left, right`` at every step, which selects the lexicographically
+smallest move sequence among the optimal paths: deterministic, and independent of any queue.
+The path excludes the worker's own tile and includes the goal tile.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.layout import N_HEADINGS, IntArray, Layout, neighbour_table
+from shared.core.params import ModelParams
+from shared.core.visibility import heading_angle, visible_cells
+
+FloatArray = npt.NDArray[np.float64]
+UNREACHABLE = -1
+_BATCH_ELEMENTS = 4_000_000  # states x cells per DP batch (bounds memory to ~100 MB)
+
+
+def distance_fields(layout: Layout) -> IntArray:
+    """Shortest 4-connected path length from every free cell to every goal.
+
+    Returns:
+        ``(G, C)`` int, steps to goal ``g`` from cell ``c``; ``-1`` where unreachable.
+    """
+    cached = layout._cache.get("distance")
+    if cached is not None:
+        return cached  # type: ignore[return-value]
+    nbr = neighbour_table(layout)
+    dist = np.full((len(layout.goals), layout.n_cells), UNREACHABLE, dtype=np.int64)
+    for g, start in enumerate(layout.goal_cells):
+        frontier = np.array([start])
+        dist[g, start] = 0
+        step = 0
+        while frontier.size:
+            step += 1
+            cand = nbr[frontier].ravel()
+            cand = np.unique(cand[cand >= 0])
+            cand = cand[dist[g, cand] == UNREACHABLE]
+            dist[g, cand] = step
+            frontier = cand
+    dist.setflags(write=False)
+    layout._cache["distance"] = dist
+    return dist
+
+
+def successor_table(layout: Layout, dist: IntArray) -> IntArray:
+    """``(C, 4)`` int: for each cell, its neighbour (up, down, left, right) one step closer
+    to the goal of distance field ``dist`` ``(C,)``, or -1."""
+    nbr = neighbour_table(layout)
+    ok = nbr >= 0
+    closer = np.zeros_like(ok)
+    closer[ok] = dist[nbr[ok]] == np.repeat(dist[:, None], 4, axis=1)[ok] - 1
+    closer &= (dist >= 1)[:, None]
+    return np.where(closer, nbr, -1)
+
+
+@dataclass(frozen=True)
+class PathSummary:
+    """The visible part of each state's vision-biased shortest path to one goal.
+
+    Attributes:
+        count: ``(B,)`` int, visible path tiles ``N``.
+        sum_sin: ``(B,)`` float, sum of ``sin(theta_n)`` over visible path tiles.
+        sum_cos: ``(B,)`` float, sum of ``cos(theta_n)`` over visible path tiles.
+        choice: ``(B, C)`` int8 successor direction chosen at each cell (0..3, -1 none), kept
+            only when requested.
+    """
+
+    count: IntArray
+    sum_sin: FloatArray
+    sum_cos: FloatArray
+    choice: npt.NDArray[np.int8] | None = None
+
+
+def _layers(dist: IntArray) -> list[IntArray]:
+    """Cells grouped by distance 1, 2, ... (ascending); the goal (0) and unreachable omitted."""
+    order = np.argsort(dist, kind="stable")
+    d_sorted = dist[order]
+    bounds = np.searchsorted(d_sorted, np.arange(1, int(dist.max()) + 2))
+    return [order[bounds[i] : bounds[i + 1]] for i in range(len(bounds) - 1)]
+
+
+def summarise_paths(
+    layout: Layout,
+    params: ModelParams,
+    goal: int,
+    states: npt.ArrayLike,
+    keep_choice: bool = False,
+) -> PathSummary:
+    """Vision-biased shortest path of each state to ``goal``, summarised for the orientation.
+
+    Args:
+        goal: Goal index ``g``.
+        states: ``(B,)`` int state indices.
+        keep_choice: Also return the ``(B, C)`` choice table (to walk the paths).
+    """
+    st = np.asarray(states, dtype=np.int64)
+    dist = distance_fields(layout)[goal]
+    succ = successor_table(layout, dist)
+    layers = _layers(dist)
+    cells = layout.cells.astype(np.float64)
+    n_cells = layout.n_cells
+    count = np.zeros(st.size, dtype=np.int64)
+    ssum = np.zeros(st.size)
+    csum = np.zeros(st.size)
+    choice_all = np.full((st.size, n_cells), -1, dtype=np.int8) if keep_choice else None
+    batch = max(1, _BATCH_ELEMENTS // max(1, n_cells))
+    for lo in range(0, st.size, batch):
+        part = st[lo : lo + batch]
+        vis = visible_cells(layout, params, part)
+        src = part // N_HEADINGS
+        dx = cells[None, :, 0] - cells[src, 0][:, None]
+        dy = cells[None, :, 1] - cells[src, 1][:, None]
+        r = np.hypot(dx, dy)
+        r[r == 0] = 1.0
+        vsin = np.where(vis, dy / r, 0.0)
+        vcos = np.where(vis, dx / r, 0.0)
+        vcount = vis.astype(np.int32)
+        best = np.zeros((part.size, n_cells), dtype=np.int32)
+        bsin = np.zeros((part.size, n_cells))
+        bcos = np.zeros((part.size, n_cells))
+        rows = np.arange(part.size)[:, None, None]
+        for layer in layers:
+            nxt = succ[layer]  # (L, 4)
+            valid = nxt >= 0
+            safe = np.where(valid, nxt, 0)
+            cand = np.where(valid[None], best[:, safe] + vcount[:, safe], -1)  # (B, L, 4)
+            pick = np.argmax(cand, axis=2)  # first maximum = action order tie-break
+            v = np.take_along_axis(np.broadcast_to(safe, cand.shape), pick[..., None], 2)[..., 0]
+            best[:, layer] = np.take_along_axis(cand, pick[..., None], 2)[..., 0]
+            rsel = rows[..., 0]
+            bsin[:, layer] = vsin[rsel, v] + bsin[rsel, v]
+            bcos[:, layer] = vcos[rsel, v] + bcos[rsel, v]
+            if choice_all is not None:
+                choice_all[lo : lo + part.size, layer] = pick.astype(np.int8)
+        at = np.arange(part.size)
+        reach = dist[src] >= 1
+        count[lo : lo + part.size] = np.where(reach, best[at, src], 0)
+        ssum[lo : lo + part.size] = np.where(reach, bsin[at, src], 0.0)
+        csum[lo : lo + part.size] = np.where(reach, bcos[at, src], 0.0)
+    return PathSummary(count=count, sum_sin=ssum, sum_cos=csum, choice=choice_all)
+
+
+def average_orientation(summary: PathSummary, states: npt.ArrayLike) -> FloatArray:
+    """The paper's eq. (2): mean bearing of the visible path tiles, radians in ``(-pi, pi]``.
+
+    Returns ``theta_a + pi`` where no path tile is visible (or no path exists).
+    """
+    k = np.asarray(states, dtype=np.int64) % N_HEADINGS
+    theta = np.arctan2(summary.sum_sin, summary.sum_cos)
+    return np.where(summary.count > 0, theta, heading_angle(k) + math.pi)
+
+
+def vision_path(
+    layout: Layout, params: ModelParams, goal: int, state: int
+) -> list[tuple[int, int]]:
+    """The vision-biased shortest path from ``state`` to ``goal`` as ``(x, y)`` cells.
+
+    The worker's own cell is excluded and the goal cell included; empty when the worker stands
+    on the goal or the goal is unreachable.
+    """
+    summary = summarise_paths(layout, params, goal, [state], keep_choice=True)
+    assert summary.choice is not None
+    choice = summary.choice[0]
+    succ = successor_table(layout, distance_fields(layout)[goal])
+    path: list[tuple[int, int]] = []
+    u = int(state) // N_HEADINGS
+    while choice[u] >= 0 and succ[u, choice[u]] >= 0:
+        u = int(succ[u, choice[u]])
+        x, y = layout.cells[u]
+        path.append((int(x), int(y)))
+    return path

@@ -1,0 +1,86 @@
+"""Policy tables: everything the online step needs, built offline for one layout."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.actions import slip_matrix
+from shared.core.layout import Layout
+from shared.core.mdp import (
+    Progress,
+    goal_orientations,
+    goal_state_mask,
+    next_state_table,
+    q_values,
+    reachable_cells,
+    rewards,
+    unreachable_states,
+    value_iteration,
+)
+from shared.core.params import ModelParams
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class PolicyTables:
+    """Offline results for one layout and one set of model parameters.
+
+    Attributes:
+        goal_ids: Goal ids in hypothesis order (``G``).
+        q: ``(G, S, 7)`` float, expected value gain of each intended action.
+        v: ``(G, S)`` float, converged state values (0 on terminal states).
+        reachable: ``(G, C)`` bool, the goal can be reached from the cell.
+        theta_goal: ``(G, S)`` float, average orientation of the visible path, radians.
+        iterations: Value-iteration sweeps.
+        build_s: Wall time of the build, seconds (informational).
+    """
+
+    goal_ids: tuple[str, ...]
+    q: FloatArray
+    v: FloatArray
+    reachable: npt.NDArray[np.bool_]
+    theta_goal: FloatArray
+    iterations: int
+    build_s: float = 0.0
+
+    @property
+    def n_states(self) -> int:
+        """Number of MDP states ``S``."""
+        return int(self.q.shape[1])
+
+
+def build_policy(
+    layout: Layout, params: ModelParams, progress: Progress | None = None
+) -> PolicyTables:
+    """Solve every hypothesis' MDP for ``layout`` (the paper's offline step).
+
+    Args:
+        progress: Optional ``(phase, fraction)`` callback for long builds.
+    """
+    start = time.perf_counter()
+    if progress is not None:
+        progress("vision-biased paths", 0.0)
+    theta = goal_orientations(layout, params)
+    r = rewards(layout, params, theta)
+    nxt = next_state_table(layout)
+    slip = slip_matrix(params.slip_eps)
+    result = value_iteration(
+        nxt, slip, r, goal_state_mask(layout), params, progress, unreachable_states(layout)
+    )
+    q = q_values(nxt, slip, r, result.v, params.gamma)
+    for arr in (q, result.v, theta):
+        arr.setflags(write=False)
+    return PolicyTables(
+        goal_ids=layout.goal_ids,
+        q=q,
+        v=result.v,
+        reachable=reachable_cells(layout),
+        theta_goal=theta,
+        iterations=result.iterations,
+        build_s=time.perf_counter() - start,
+    )

@@ -1,0 +1,312 @@
+"""Straightforward reference implementation of the paper's equations (small, obvious, slow).
+
+This module is the oracle the optimised code is tested against, on small maps only. It uses
+plain Python loops, dictionaries and exact rational geometry, and shares no code with the fast
+path beyond the input records.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections import deque
+from fractions import Fraction
+
+from shared.core.layout import Layout
+from shared.core.params import HmmParams, ModelParams
+
+Cell = tuple[int, int]
+State = tuple[int, int, int]
+ACTIONS = ("up", "down", "left", "right", "turn_cw", "turn_ccw", "stay")
+DELTA = {"up": (0, 1), "down": (0, -1), "left": (-1, 0), "right": (1, 0)}
+
+
+def slip(eps: float) -> dict[str, dict[str, float]]:
+    """The paper's eq. (4) as a nested mapping ``T[intended][realised]``."""
+    lateral = {
+        "up": ("left", "right"),
+        "down": ("left", "right"),
+        "left": ("up", "down"),
+        "right": ("up", "down"),
+    }
+    t: dict[str, dict[str, float]] = {}
+    for a in ("up", "down", "left", "right"):
+        t[a] = {a: 1 - 2 * eps, lateral[a][0]: eps, lateral[a][1]: eps}
+    t["turn_cw"] = {"turn_cw": 1 - eps, "stay": eps}
+    t["turn_ccw"] = {"turn_ccw": 1 - eps, "stay": eps}
+    t["stay"] = {"stay": 1.0}
+    return t
+
+
+def free_cells(layout: Layout) -> list[Cell]:
+    """All free cells, any order."""
+    return [(x, y) for y in range(layout.height) for x in range(layout.width) if layout.free[y, x]]
+
+
+def _segment_hits_open_square(p: Cell, q: Cell, b: Cell) -> bool:
+    """Exact: does the open segment from centre p to centre q meet the open interior of b?"""
+    t0, t1 = Fraction(0), Fraction(1)
+    for axis in (0, 1):
+        start, d = Fraction(p[axis]), Fraction(q[axis] - p[axis])
+        lo, hi = Fraction(2 * b[axis] - 1, 2), Fraction(2 * b[axis] + 1, 2)
+        if d == 0:
+            if not lo < start < hi:
+                return False
+            continue
+        ta, tb = (lo - start) / d, (hi - start) / d
+        if ta > tb:
+            ta, tb = tb, ta
+        t0, t1 = max(t0, ta), min(t1, tb)
+    return t0 < t1
+
+
+def line_of_sight(layout: Layout, p: Cell, q: Cell) -> bool:
+    """Visibility of q's centre from p's centre by brute force over every blocked tile."""
+    if p == q:
+        return True
+    xs = range(min(p[0], q[0]), max(p[0], q[0]) + 1)
+    ys = range(min(p[1], q[1]), max(p[1], q[1]) + 1)
+    for y in ys:
+        for x in xs:
+            if not layout.free[y, x] and _segment_hits_open_square(p, q, (x, y)):
+                return False
+    # Lattice corners crossed by the segment: blocked when both side tiles are blocked.
+    dx, dy = q[0] - p[0], q[1] - p[1]
+    steps = math.gcd(abs(dx), abs(dy)) * 2
+    for i in range(1, steps):
+        t = Fraction(i, steps)
+        cx, cy = p[0] + t * dx, p[1] + t * dy
+        if cx.denominator == 2 and cy.denominator == 2:
+            around = [(math.floor(cx) + ox, math.floor(cy) + oy) for ox in (0, 1) for oy in (0, 1)]
+            side = [c for c in around if not _segment_hits_closed_square_centre_line(p, q, c)]
+            if len(side) == 2 and all(not layout.free[c[1], c[0]] for c in side):
+                return False
+    return True
+
+
+def _segment_hits_closed_square_centre_line(p: Cell, q: Cell, c: Cell) -> bool:
+    """Is cell c one the segment passes through (interior) near a corner, i.e. on the path?"""
+    return c in (p, q) or _segment_hits_open_square(p, q, c)
+
+
+def visible(layout: Layout, params: ModelParams, state: State) -> set[Cell]:
+    """The free tiles visible from ``state``."""
+    x, y, k = state
+    theta = k * math.pi / 4
+    out: set[Cell] = set()
+    for c in free_cells(layout):
+        if c == (x, y):
+            continue
+        bearing = math.atan2(c[1] - y, c[0] - x)
+        diff = abs((bearing - theta + math.pi) % (2 * math.pi) - math.pi)
+        if diff > params.fov_rad / 2 + 1e-9:
+            continue
+        reach = math.inf if params.vision_range_m is None else params.vision_range_m
+        if math.dist(c, (x, y)) > reach / layout.cell_size_m + 1e-9:
+            continue
+        if line_of_sight(layout, (x, y), c):
+            out.add(c)
+    return out
+
+
+def distances(layout: Layout, goal: Cell) -> dict[Cell, int]:
+    """Breadth-first distances to ``goal`` over free 4-neighbours."""
+    dist = {goal: 0}
+    queue = deque([goal])
+    while queue:
+        c = queue.popleft()
+        for dx, dy in DELTA.values():
+            n = (c[0] + dx, c[1] + dy)
+            if layout.is_free(*n) and n not in dist:
+                dist[n] = dist[c] + 1
+                queue.append(n)
+    return dist
+
+
+def all_shortest_paths(layout: Layout, start: Cell, goal: Cell) -> list[list[tuple[str, Cell]]]:
+    """Every shortest path as ``[(action, cell), ...]``, start excluded, goal included."""
+    dist = distances(layout, goal)
+    if start not in dist:
+        return []
+    out: list[list[tuple[str, Cell]]] = []
+
+    def extend(c: Cell, acc: list[tuple[str, Cell]]) -> None:
+        if c == goal:
+            out.append(list(acc))
+            return
+        for name in ("up", "down", "left", "right"):
+            dx, dy = DELTA[name]
+            n = (c[0] + dx, c[1] + dy)
+            if dist.get(n) == dist[c] - 1:
+                acc.append((name, n))
+                extend(n, acc)
+                acc.pop()
+
+    extend(start, [])
+    return out
+
+
+def vision_path(layout: Layout, params: ModelParams, state: State, goal: Cell) -> list[Cell]:
+    """Among all shortest paths, most visible tiles; ties: smallest action sequence."""
+    seen = visible(layout, params, state)
+    order = {a: i for i, a in enumerate(ACTIONS)}
+    paths = all_shortest_paths(layout, state[:2], goal)
+    if not paths:
+        return []
+    best = max(paths, key=lambda p: (sum(c in seen for _, c in p), [-order[a] for a, _ in p]))
+    return [c for _, c in best]
+
+
+def paper_astar(layout: Layout, params: ModelParams, state: State, goal: Cell) -> list[Cell]:
+    """The paper's modified A*: epsilon-reduced heuristic and step cost on visible tiles."""
+    seen = visible(layout, params, state)
+    eps = 1.0 / (4 * (layout.n_cells + 1))
+    start = state[:2]
+
+    def h(c: Cell) -> float:
+        return abs(goal[0] - c[0]) + abs(goal[1] - c[1]) - (eps if c in seen else 0.0)
+
+    g = {start: 0.0}
+    parent: dict[Cell, Cell] = {}
+    heap = [(h(start), 0, start)]
+    counter = 0
+    closed: set[Cell] = set()
+    while heap:
+        _, _, c = heapq.heappop(heap)
+        if c in closed:
+            continue
+        if c == goal:
+            path = [c]
+            while path[-1] != start:
+                path.append(parent[path[-1]])
+            return path[::-1][1:]
+        closed.add(c)
+        for dx, dy in DELTA.values():
+            n = (c[0] + dx, c[1] + dy)
+            if not layout.is_free(*n) or n in closed:
+                continue
+            cost = g[c] + 1.0 - (eps if n in seen else 0.0)
+            if cost < g.get(n, math.inf) - 1e-12:
+                g[n] = cost
+                parent[n] = c
+                counter += 1
+                heapq.heappush(heap, (cost + h(n), counter, n))
+    return []
+
+
+def average_orientation(layout: Layout, params: ModelParams, state: State, goal: Cell) -> float:
+    """The paper's eq. (2) for one state and goal."""
+    seen = visible(layout, params, state)
+    x, y, k = state
+    bearings = [
+        math.atan2(c[1] - y, c[0] - x)
+        for c in vision_path(layout, params, state, goal)
+        if c in seen
+    ]
+    if not bearings:
+        return k * math.pi / 4 + math.pi
+    return math.atan2(sum(math.sin(b) for b in bearings), sum(math.cos(b) for b in bearings))
+
+
+def reward(layout: Layout, params: ModelParams, state: State, goal: Cell) -> float:
+    """The paper's eq. (5): reward for entering ``state`` under the hypothesis ``goal``."""
+    if state[:2] == goal:
+        return params.goal_reward
+    theta_g = average_orientation(layout, params, state, goal)
+    d = abs((theta_g - state[2] * math.pi / 4 + math.pi) % (2 * math.pi) - math.pi)
+    return -(params.eps_r + d)
+
+
+def realise(layout: Layout, state: State, action: str) -> State:
+    """The state an action leads to when realised exactly (blocked moves stay)."""
+    x, y, k = state
+    if action in DELTA:
+        dx, dy = DELTA[action]
+        return (x + dx, y + dy, k) if layout.is_free(x + dx, y + dy) else state
+    if action == "turn_cw":
+        return (x, y, (k - 1) % 8)
+    if action == "turn_ccw":
+        return (x, y, (k + 1) % 8)
+    return state
+
+
+def transitions(layout: Layout, eps: float, state: State, action: str) -> dict[State, float]:
+    """``P(s' | s, a)``: the slip row, with impossible moves' mass moved to ``stay``."""
+    out: dict[State, float] = {}
+    for realised, p in slip(eps)[action].items():
+        nxt = realise(layout, state, realised)
+        out[nxt] = out.get(nxt, 0.0) + p
+    return out
+
+
+def solve(
+    layout: Layout, params: ModelParams
+) -> tuple[dict[tuple[str, State], float], dict[tuple[str, State, str], float], int]:
+    """Value iteration over all hypotheses with the paper's stop rule.
+
+    Returns:
+        ``(V, Q, iterations)`` keyed by ``(goal_id, state)`` and ``(goal_id, state, action)``.
+    """
+    states = [(x, y, k) for (x, y) in free_cells(layout) for k in range(8)]
+    goals = {g.id: g.cell for g in layout.goals}
+    r = {(gid, s): reward(layout, params, s, gc) for gid, gc in goals.items() for s in states}
+    trans = {(s, a): transitions(layout, params.slip_eps, s, a) for s in states for a in ACTIONS}
+    v = {(gid, s): 0.0 for gid in goals for s in states}
+
+    def q_of(vals: dict[tuple[str, State], float], gid: str, s: State, a: str) -> float:
+        return sum(
+            p * (r[(gid, n)] + params.gamma * vals[(gid, n)]) for n, p in trans[(s, a)].items()
+        )
+
+    iterations = 0
+    while True:
+        iterations += 1
+        new = {}
+        for gid, gc in goals.items():
+            for s in states:
+                new[(gid, s)] = 0.0 if s[:2] == gc else max(q_of(v, gid, s, a) for a in ACTIONS)
+        change = sum(abs(new[key] - v[key]) for key in v)
+        v = new
+        if change < params.eta:
+            break
+    q = {(gid, s, a): q_of(v, gid, s, a) for gid in goals for s in states for a in ACTIONS}
+    return v, q, iterations
+
+
+def observation(q: dict[tuple[str, State, str], float], gid: str, s: State, a: str) -> float:
+    """The paper's eq. (9) (non-degenerate case)."""
+    gains = [q[(gid, s, b)] for b in ACTIONS]
+    return (q[(gid, s, a)] - min(gains)) / (max(gains) - min(gains))
+
+
+def hmm_run(observations: list[list[float]], p: HmmParams) -> list[list[float]]:
+    """Normalised Viterbi deltas after every step, with explicit loops (eqs. 8, 10, 11)."""
+    n = len(observations[0])
+    m = n + 2
+    t = [[0.0] * m for _ in range(m)]
+    for i in range(n):
+        t[i][i] = p.goal_stay
+        t[i][n] = p.goal_to_unknown
+        t[n][i] = p.unknown_to_goals / n
+    t[n][n], t[n][n + 1] = p.unknown_stay, p.unknown_to_irrational
+    t[n + 1][n + 1], t[n + 1][n] = p.irrational_stay, p.irrational_to_unknown
+    delta = [0.0] * m
+    delta[n] = 1.0
+    out = []
+    for step, o in enumerate(observations):
+        window = observations[max(0, step - p.window + 1) : step + 1]
+        phi = max(sum(w[i] for w in window) / len(window) for i in range(n))
+        if phi > p.phi_threshold:
+            b = [math.tanh(v) for v in o] + [math.tanh(p.unknown_emission_rational), 0.0]
+        else:
+            b = [math.tanh(v / 2) for v in o] + [
+                math.tanh(p.unknown_emission_irrational),
+                math.tanh(1 - phi),
+            ]
+        zb = sum(b)
+        b = [v / zb for v in b]
+        new = [max(delta[j] * t[j][i] for j in range(m)) * b[i] for i in range(m)]
+        z = sum(new)
+        delta = [v / z for v in new]
+        out.append(delta)
+    return out

@@ -68,8 +68,9 @@ def _emit(out: TextIO, fmt: str, model: IntentModel, est: Estimate, worker: str 
         out.write(_table_row(model, est, worker) + "\n")
 
 
-def run(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
+def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
     """Execute ``replay``; returns the exit status."""
+    out = out or sys.stdout
     try:
         loaded = load_layout(args.layout)
         rows = read_trajectory(args.trajectory)

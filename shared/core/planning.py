@@ -163,7 +163,8 @@ def average_orientation(summary: PathSummary, states: npt.ArrayLike) -> FloatArr
     """
     k = np.asarray(states, dtype=np.int64) % N_HEADINGS
     theta = np.arctan2(summary.sum_sin, summary.sum_cos)
-    return np.where(summary.count > 0, theta, heading_angle(k) + math.pi)
+    behind = np.arctan2(np.sin(heading_angle(k) + math.pi), np.cos(heading_angle(k) + math.pi))
+    return np.where(summary.count > 0, theta, behind)
 
 
 def vision_path(

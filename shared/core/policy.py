@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +36,6 @@ class PolicyTables:
         reachable: ``(G, C)`` bool, the goal can be reached from the cell.
         theta_goal: ``(G, S)`` float, average orientation of the visible path, radians.
         iterations: Value-iteration sweeps.
-        build_s: Wall time of the build, seconds (informational).
     """
 
     goal_ids: tuple[str, ...]
@@ -46,7 +44,6 @@ class PolicyTables:
     reachable: npt.NDArray[np.bool_]
     theta_goal: FloatArray
     iterations: int
-    build_s: float = 0.0
 
     @property
     def n_states(self) -> int:
@@ -62,7 +59,6 @@ def build_policy(
     Args:
         progress: Optional ``(phase, fraction)`` callback for long builds.
     """
-    start = time.perf_counter()
     if progress is not None:
         progress("vision-biased paths", 0.0)
     theta = goal_orientations(layout, params)
@@ -82,5 +78,4 @@ def build_policy(
         reachable=reachable_cells(layout),
         theta_goal=theta,
         iterations=result.iterations,
-        build_s=time.perf_counter() - start,
     )

@@ -1,0 +1,95 @@
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from shared.core import reference as ref
+from shared.core.hmm import (
+    emission_row,
+    hidden_state_names,
+    initial_delta,
+    phi,
+    transition_matrix,
+    viterbi_path,
+    viterbi_step,
+)
+from shared.core.params import HmmParams
+
+PAPER_T = np.array(
+    [
+        [0.8, 0, 0, 0.2, 0],
+        [0, 0.8, 0, 0.2, 0],
+        [0, 0, 0.8, 0.2, 0],
+        [0.1, 0.1, 0.1, 0.65, 0.05],
+        [0, 0, 0, 0.1, 0.9],
+    ]
+)
+
+
+def test_transition_matrix_generalises_the_papers() -> None:
+    assert np.allclose(transition_matrix(3, HmmParams()), PAPER_T)
+    for n in (1, 2, 5, 20):
+        t = transition_matrix(n, HmmParams())
+        assert t.shape == (n + 2, n + 2)
+        assert np.allclose(t.sum(axis=1), 1.0)
+        assert np.allclose(t[n, :n], 0.3 / n)
+    with pytest.raises(ValueError):
+        transition_matrix(0, HmmParams())
+
+
+def test_emission_row_is_the_papers_equation() -> None:
+    p = HmmParams()
+    o = np.array([0.2, 0.9, 0.4])
+    high = emission_row(o, 0.7, p)
+    expect = np.array([np.tanh(0.2), np.tanh(0.9), np.tanh(0.4), np.tanh(0.55), 0.0])
+    assert np.allclose(high, expect / expect.sum())
+    low = emission_row(o, 0.3, p)
+    expect = np.array([np.tanh(0.1), np.tanh(0.45), np.tanh(0.2), np.tanh(0.1), np.tanh(0.7)])
+    assert np.allclose(low, expect / expect.sum())
+    assert emission_row(o, 0.5, p)[-1] > 0  # phi = 0.5 is not "above" the threshold
+
+
+def test_phi_is_max_over_goals_of_the_window_mean() -> None:
+    recent = np.array([[1.0, 0.0], [0.0, 0.0], [0.5, 0.9]])
+    assert phi(recent) == pytest.approx(0.5)
+    assert phi(recent[:1]) == 1.0
+
+
+def test_initial_and_names() -> None:
+    assert initial_delta(2).tolist() == [0, 0, 1, 0]
+    assert hidden_state_names(("a", "b")) == ("a", "b", "unknown", "irrational")
+
+
+obs_sequences = st.lists(
+    arrays(np.float64, 3, elements=st.floats(0, 1, allow_nan=False)), min_size=1, max_size=25
+)
+
+
+@given(obs_sequences)
+def test_viterbi_matches_reference_and_sums_to_one(seq: list[np.ndarray]) -> None:
+    p = HmmParams()
+    t = transition_matrix(3, p)
+    delta = initial_delta(3)
+    expect = ref.hmm_run([list(o) for o in seq], p)
+    for i, o in enumerate(seq):
+        window = np.stack(seq[max(0, i - 2) : i + 1])
+        delta = viterbi_step(delta, t, emission_row(o, phi(window), p)).delta
+        assert delta.sum() == pytest.approx(1.0)
+        assert np.all(delta >= 0)
+        assert np.allclose(delta, expect[i], atol=1e-12)
+
+
+def test_viterbi_path_backtracks() -> None:
+    p = HmmParams()
+    t = transition_matrix(2, p)
+    delta = initial_delta(2)
+    backs = []
+    for o in ([1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 1.0], [0.0, 1.0]):
+        step = viterbi_step(delta, t, emission_row(np.array(o), 0.9, p))
+        delta = step.delta
+        backs.append(step.backpointer)
+    path = viterbi_path(backs, delta)
+    assert len(path) == 6
+    assert path[-1] == 1 and path[0] in (0, 2)
+    assert viterbi_path([], delta) == []

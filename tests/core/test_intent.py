@@ -1,0 +1,63 @@
+import numpy as np
+import pytest
+
+from shared.core.intent import IntentModel, advance, new_track
+from shared.core.motion import Pose
+from shared.core.params import ModelParams
+from shared.core.policy import build_policy
+from tests.helpers import layout_from_rows
+
+LAY = layout_from_rows(["......", ".##...", "......"], {"a": (5, 2), "b": (0, 0)})
+
+
+@pytest.fixture(scope="module")
+def model() -> IntentModel:
+    return IntentModel(LAY, build_policy(LAY, ModelParams()))
+
+
+def test_advance_emits_one_estimate_per_action(model: IntentModel) -> None:
+    track = new_track(model)
+    track, est, rej = advance(model, track, Pose(0.0, 0.5, 2.5, 0.0))
+    assert est == [] and rej is None
+    track, est, rej = advance(model, track, Pose(1.0, 2.5, 2.5, 0.0))  # two cells east
+    assert rej is None
+    assert [e.step for e in est] == [1, 2]
+    assert [e.motion.action.wire_name for e in est] == ["right", "right"]
+    for e in est:
+        assert e.probabilities.sum() == pytest.approx(1.0)
+        assert e.observation.shape == (2,) and e.consistent.shape == (2,)
+    assert est[-1].most_likely in model.state_names
+    assert track.belief.step == 2 and len(track.belief.recent) == 2
+
+
+def test_rejected_pose_leaves_track_unchanged(model: IntentModel) -> None:
+    track, _, _ = advance(model, new_track(model), Pose(0.0, 0.5, 2.5, 0.0))
+    again, est, rej = advance(model, track, Pose(1.0, 1.5, 1.5, 0.0))
+    assert rej is not None and rej.code == "in_rack"
+    assert again is track and est == []
+
+
+def test_window_is_bounded(model: IntentModel) -> None:
+    track = new_track(model)
+    for i in range(6):
+        track, _, _ = advance(model, track, Pose(float(i), 0.5 + i % 2, 2.5, 0.0))
+    assert len(track.belief.recent) == model.hmm.window
+
+
+def test_model_checks_tables_match_layout() -> None:
+    other = layout_from_rows(["......", ".##...", "......"], {"a": (5, 2)})
+    with pytest.raises(ValueError, match="tables are for goals"):
+        IntentModel(other, build_policy(LAY, ModelParams()))
+
+
+def test_estimates_are_deterministic(model: IntentModel) -> None:
+    poses = [Pose(float(i), 0.5 + i, 2.5, 0.0) for i in range(5)]
+
+    def run() -> list[np.ndarray]:
+        track, out = new_track(model), []
+        for p in poses:
+            track, est, _ = advance(model, track, p)
+            out += [e.probabilities for e in est]
+        return out
+
+    assert all(np.array_equal(a, b) for a, b in zip(run(), run(), strict=True))

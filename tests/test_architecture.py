@@ -1,0 +1,49 @@
+"""One-way imports: services -> shared -> shared.core; the core is numpy + standard library."""
+
+import ast
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def imports_of(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), str(path))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
+def py_files(folder: str) -> list[Path]:
+    return sorted((ROOT / folder).rglob("*.py"))
+
+
+def test_core_uses_only_numpy_and_the_standard_library() -> None:
+    allowed = set(sys.stdlib_module_names) | {"numpy", "shared"}
+    for path in py_files("shared/core"):
+        for name in imports_of(path):
+            top = name.split(".")[0]
+            assert top in allowed, f"{path.relative_to(ROOT)} imports {name}"
+            if top == "shared":
+                assert name.startswith("shared.core"), f"{path.relative_to(ROOT)} imports {name}"
+
+
+def test_shared_never_imports_services() -> None:
+    for path in py_files("shared"):
+        for name in imports_of(path):
+            assert not name.startswith("services"), f"{path.relative_to(ROOT)} imports {name}"
+
+
+def test_core_does_no_io_or_clock_reads() -> None:
+    banned = re.compile(
+        r"\b(open|print|input|perf_counter|monotonic|Path)\(|\bimport (time|os|io)\b"
+        r"|\bdatetime\b|^\s*import random\b"
+    )
+    for path in py_files("shared/core"):
+        for no, line in enumerate(path.read_text().splitlines(), start=1):
+            assert not banned.search(line), f"{path.relative_to(ROOT)}:{no}: {line.strip()}"

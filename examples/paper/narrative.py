@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from itertools import pairwise
 from typing import Any
 
 Record = dict[str, Any]
@@ -106,7 +107,7 @@ def dead_end_is_irrational(steps: Sequence[Record]) -> list[str]:
     if steps[30]["action"] not in ("turn_cw", "turn_ccw"):
         bad.append(f"step 31 is {steps[30]['action']}")
     irr = [_p(steps, k, "irrational") for k in range(31, len(steps) + 1)]
-    if any(b < a for a, b in zip(irr, irr[1:], strict=False)):
+    if any(b < a for a, b in pairwise(irr)):
         bad.append(f"P(irrational) not rising from step 31: {[round(v, 3) for v in irr]}")
     if not (irr[0] < 0.01 and irr[-1] >= 0.95):
         bad.append(f"P(irrational) from {irr[0]:.3f} to {irr[-1]:.3f}")

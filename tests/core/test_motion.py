@@ -1,4 +1,5 @@
 import math
+from itertools import pairwise
 
 import pytest
 from hypothesis import given
@@ -99,7 +100,7 @@ def test_multi_cell_change_is_decomposed_turns_first() -> None:
     assert [s.action for s in steps] == [CCW, CCW, R, R, R, U]  # around the racks at y = 1
     assert steps[-1].next_cell == (3, 1) and steps[-1].next_heading == 2
     assert steps[0].t_s == 0.0 and all(s.t_s == 1.0 for s in steps[1:])
-    for a, b in zip(steps, steps[1:], strict=False):
+    for a, b in pairwise(steps):
         assert (a.next_cell, a.next_heading) == (b.cell, b.heading)
 
 

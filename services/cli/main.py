@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from services.cli import layout_cmd, replay
+from services.cli import layout_cmd, policy_cmd, replay
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,6 +18,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     replay.add_parser(sub)
     layout_cmd.add_parser(sub)
+    policy_cmd.add_parser(sub)
     return parser
 
 

@@ -151,6 +151,11 @@ def value_iteration(
     )
 
 
+Solver = Callable[..., "ValueResult"]
+"""A value-iteration implementation: ``(next_state, slip, r, terminal, params, progress,
+unreachable) -> ValueResult``."""
+
+
 def reachable_cells(layout: Layout) -> npt.NDArray[np.bool_]:
     """``(G, C)`` bool: a path exists from cell ``c`` to goal ``g``."""
     return distance_fields(layout) >= 0

@@ -11,6 +11,7 @@ from shared.core.actions import slip_matrix
 from shared.core.layout import Layout
 from shared.core.mdp import (
     Progress,
+    Solver,
     goal_orientations,
     goal_state_mask,
     next_state_table,
@@ -52,20 +53,28 @@ class PolicyTables:
 
 
 def build_policy(
-    layout: Layout, params: ModelParams, progress: Progress | None = None
+    layout: Layout,
+    params: ModelParams,
+    progress: Progress | None = None,
+    theta_goal: FloatArray | None = None,
+    solver: Solver | None = None,
 ) -> PolicyTables:
     """Solve every hypothesis' MDP for ``layout`` (the paper's offline step).
 
     Args:
         progress: Optional ``(phase, fraction)`` callback for long builds.
+        theta_goal: Optional precomputed ``(G, S)`` average orientations (eq. 2), e.g. from a
+            compiled implementation; computed here when omitted.
+        solver: Optional replacement for :func:`value_iteration` with the same signature.
     """
     if progress is not None:
         progress("vision-biased paths", 0.0)
-    theta = goal_orientations(layout, params)
+    theta = goal_orientations(layout, params) if theta_goal is None else theta_goal
     r = rewards(layout, params, theta)
     nxt = next_state_table(layout)
     slip = slip_matrix(params.slip_eps)
-    result = value_iteration(
+    solve = value_iteration if solver is None else solver
+    result = solve(
         nxt, slip, r, goal_state_mask(layout), params, progress, unreachable_states(layout)
     )
     q = q_values(nxt, slip, r, result.v, params.gamma)

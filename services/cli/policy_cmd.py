@@ -1,0 +1,95 @@
+"""``aislesight policy build``: build (or load) a layout's tables and print a summary."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from shared.fast.build import build_policy_fast
+from shared.layout_file import LayoutFileError, load_layout
+from shared.policy_store import PolicyCache
+
+
+def default_cache_dir() -> Path:
+    """``$AISLESIGHT_CACHE_DIR``, else ``$XDG_CACHE_HOME/aislesight/policies``."""
+    env = os.environ.get("AISLESIGHT_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "aislesight" / "policies"
+
+
+def add_parser(sub: Any) -> None:
+    """Register ``policy build``."""
+    p = sub.add_parser("policy", help="offline policy tables")
+    psub = p.add_subparsers(dest="policy_command", required=True, metavar="ACTION")
+    b = psub.add_parser("build", help="build or load the tables of a layout", description=__doc__)
+    b.add_argument("layout", type=Path, help="layout JSON file")
+    b.add_argument(
+        "--cache-dir",
+        type=Path,
+        default=None,
+        help="where tables are stored (default: $AISLESIGHT_CACHE_DIR or "
+        "~/.cache/aislesight/policies)",
+    )
+    b.add_argument("--no-progress", action="store_true", help="never draw a progress bar")
+    b.set_defaults(run=run_build)
+
+
+class _Bar:
+    """A one-line progress bar on a terminal's stderr; silent elsewhere."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled and sys.stderr.isatty()
+        self.last = ""
+
+    def __call__(self, phase: str, fraction: float) -> None:
+        if not self.enabled:
+            return
+        filled = int(30 * fraction)
+        line = f"\r{phase:<22} [{'#' * filled}{'.' * (30 - filled)}] {100 * fraction:5.1f}%"
+        if line != self.last:
+            sys.stderr.write(line)
+            sys.stderr.flush()
+            self.last = line
+
+    def close(self) -> None:
+        if self.enabled and self.last:
+            sys.stderr.write("\n")
+
+
+def run_build(args: argparse.Namespace) -> int:
+    """Execute ``policy build``."""
+    try:
+        loaded = load_layout(args.layout)
+    except LayoutFileError as exc:
+        print(f"aislesight policy build: {exc}", file=sys.stderr)
+        return 2
+    cache = PolicyCache(args.cache_dir or default_cache_dir())
+    bar = _Bar(not args.no_progress)
+    start = time.perf_counter()
+    try:
+        result = cache.get_or_build(
+            loaded.layout,
+            loaded.model,
+            lambda lay, params: build_policy_fast(lay, params, progress=bar),
+        )
+    finally:
+        bar.close()
+    seconds = time.perf_counter() - start
+    if result.rebuilt_reason:
+        print(f"aislesight policy build: rebuilt: {result.rebuilt_reason}", file=sys.stderr)
+    lay = loaded.layout
+    print(f"layout      {lay.name} ({lay.width}x{lay.height}, {lay.n_cells} free cells)")
+    print(f"states      {lay.n_states}")
+    print(f"goals       {len(lay.goals)}")
+    print(f"iterations  {result.tables.iterations}")
+    print(f"seconds     {seconds:.3f} ({'loaded from cache' if result.cached else 'built'})")
+    print(f"bytes       {result.nbytes}")
+    print(f"key         {result.key}")
+    print(f"file        {result.path}")
+    return 0

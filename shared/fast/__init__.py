@@ -1,0 +1,1 @@
+"""Compiled fast path of the offline build (numba); equal to ``shared.core`` by test."""

@@ -1,0 +1,126 @@
+"""The offline build on compiled kernels: same tables as ``shared.core.policy.build_policy``."""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.layout import Layout, neighbour_table
+from shared.core.mdp import Progress, ValueResult
+from shared.core.params import ModelParams
+from shared.core.planning import PathSummary, average_orientation, distance_fields
+from shared.core.policy import PolicyTables, build_policy
+from shared.fast import kernels
+
+FloatArray = npt.NDArray[np.float64]
+_CHUNKS_PER_THREAD = 8
+
+
+def path_summaries(
+    layout: Layout, params: ModelParams, sources: npt.ArrayLike | None = None
+) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
+    """Visible part of every state's vision-biased path to every goal.
+
+    Args:
+        sources: Cell indices to compute (default: all); other states are left at zero.
+
+    Returns:
+        ``(count, sum_sin, sum_cos)``, each ``(G, S)``.
+    """
+    n_goals, n_states = len(layout.goals), layout.n_states
+    count = np.zeros((n_goals, n_states), dtype=np.int64)
+    ssin = np.zeros((n_goals, n_states))
+    scos = np.zeros((n_goals, n_states))
+    src = np.arange(layout.n_cells) if sources is None else np.asarray(sources, dtype=np.int64)
+    if src.size == 0:
+        return count, ssin, scos
+    reach2 = math.inf
+    if params.vision_range_m is not None:
+        reach = params.vision_range_m / layout.cell_size_m
+        reach2 = reach * reach
+    chunks = max(1, min(src.size, numba.get_num_threads() * _CHUNKS_PER_THREAD))
+    kernels.summarise_all(
+        np.ascontiguousarray(layout.free),
+        layout.cells,
+        neighbour_table(layout),
+        distance_fields(layout),
+        src,
+        params.fov_rad / 2.0,
+        reach2,
+        count,
+        ssin,
+        scos,
+        chunks,
+    )
+    return count, ssin, scos
+
+
+def goal_orientations(layout: Layout, params: ModelParams) -> FloatArray:
+    """``(G, S)`` average orientation of the visible path (eq. 2), compiled."""
+    count, ssin, scos = path_summaries(layout, params)
+    states = np.arange(layout.n_states)
+    return (
+        np.stack(
+            [
+                average_orientation(PathSummary(count[g], ssin[g], scos[g]), states)
+                for g in range(len(layout.goals))
+            ]
+        )
+        if len(layout.goals)
+        else np.zeros((0, layout.n_states))
+    )
+
+
+def value_iteration(
+    next_state: npt.NDArray[np.int64],
+    slip: FloatArray,
+    r: FloatArray,
+    terminal: npt.NDArray[np.bool_],
+    params: ModelParams,
+    progress: Progress | None = None,
+    unreachable: npt.NDArray[np.bool_] | None = None,
+) -> ValueResult:
+    """``shared.core.mdp.value_iteration`` with a compiled, sparse-slip Bellman sweep."""
+    v = np.zeros_like(r)
+    held = terminal.copy()
+    if unreachable is not None:
+        v[unreachable] = r[unreachable] / (1.0 - params.gamma)
+        held |= unreachable
+    idx = np.zeros((7, 3), dtype=np.int64)
+    weight = np.zeros((7, 3))
+    for a in range(7):
+        cols = np.nonzero(slip[a])[0]
+        if cols.size > 3:
+            raise ValueError("compiled value iteration supports at most 3 outcomes per action")
+        idx[a, : cols.size] = cols
+        weight[a, : cols.size] = slip[a, cols]
+    v_out = np.empty_like(v)
+    first = None
+    for it in range(1, params.max_iterations + 1):
+        residual = float(
+            kernels.bellman_sweep(r, v, held, next_state, idx, weight, params.gamma, v_out)
+        )
+        v, v_out = v_out, v
+        if progress is not None and residual > 0:
+            first = residual if first is None else first
+            done = math.log(first / residual) / max(math.log(first / params.eta), 1e-12)
+            progress("value iteration", min(1.0, max(0.0, done)))
+        if residual < params.eta:
+            return ValueResult(v=v, iterations=it, residual=residual)
+    raise ValueError(
+        f"value iteration did not converge in {params.max_iterations} sweeps "
+        f"(residual {residual:.3g} >= eta {params.eta})"
+    )
+
+
+def build_policy_fast(
+    layout: Layout, params: ModelParams, progress: Progress | None = None
+) -> PolicyTables:
+    """The policy tables of ``layout``, with the compiled kernels for paths and sweeps."""
+    if progress is not None:
+        progress("vision-biased paths", 0.0)
+    theta = goal_orientations(layout, params)
+    return build_policy(layout, params, progress, theta_goal=theta, solver=value_iteration)

@@ -1,0 +1,257 @@
+"""Compiled kernels for the offline build (numba), one source cell at a time.
+
+They compute exactly what ``shared.core.visibility`` and ``shared.core.planning`` define (same
+line-of-sight rule, same field-of-view test, same tie rule, same summation order), without the
+``(C, C)`` line-of-sight matrix: each source cell's sight lines are walked on demand, with an
+early exit at the first rack, and memoised for the goals that share them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+ANGLE_TOL = 1e-9
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, nogil=True)
+def line_of_sight(free: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
+    """``shared.core.visibility.line_of_sight`` with an early exit at the first rack."""
+    dx, dy = x1 - x0, y1 - y0
+    sx = 1 if dx >= 0 else -1
+    sy = 1 if dy >= 0 else -1
+    ax, ay = abs(dx), abs(dy)
+    i = 0
+    j = 0
+    while i != ax or j != ay:
+        if ax == 0:
+            j += 1
+        elif ay == 0:
+            i += 1
+        else:
+            cross_x = (2 * i + 1) * ay
+            cross_y = (2 * j + 1) * ax
+            if cross_x < cross_y:
+                i += 1
+            elif cross_y < cross_x:
+                j += 1
+            else:
+                if (
+                    not free[y0 + sy * j, x0 + sx * (i + 1)]
+                    and not free[y0 + sy * (j + 1), x0 + sx * i]
+                ):
+                    return False
+                i += 1
+                j += 1
+        if (i != ax or j != ay) and not free[y0 + sy * j, x0 + sx * i]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _in_view(dx: float, dy: float, k: int, fov_half: float, reach2: float) -> bool:
+    if dx * dx + dy * dy > reach2 + ANGLE_TOL:
+        return False
+    if fov_half >= math.pi:
+        return True
+    d = (math.atan2(dy, dx) - k * (math.pi / 4.0)) % TWO_PI
+    return min(d, TWO_PI - d) <= fov_half + ANGLE_TOL
+
+
+@njit(cache=True, nogil=True)
+def _view_mask(free, cells, p, v, fov_half, reach2, memo):
+    """Bit ``k`` set when cell ``v`` is visible from cell ``p`` with heading ``k`` (memoised;
+    ``memo[v] < 0`` means not yet computed for this source)."""
+    if memo[v] >= 0:
+        return memo[v]
+    mask = 0
+    if v != p:
+        dx = float(cells[v, 0] - cells[p, 0])
+        dy = float(cells[v, 1] - cells[p, 1])
+        for k in range(8):
+            if _in_view(dx, dy, k, fov_half, reach2):
+                mask |= 1 << k
+        if mask != 0 and not line_of_sight(
+            free, cells[p, 0], cells[p, 1], cells[v, 0], cells[v, 1]
+        ):
+            mask = 0
+    memo[v] = mask
+    return mask
+
+
+@njit(cache=True, nogil=True)
+def _region(p, g, dist, nbr, queue, stamp):
+    """Cells on some shortest path from ``p`` to goal ``g``, in breadth-first order."""
+    n = 1
+    queue[0] = p
+    stamp[p] = g
+    head = 0
+    while head < n:
+        u = queue[head]
+        head += 1
+        for a in range(4):
+            v = nbr[u, a]
+            if v >= 0 and dist[g, v] == dist[g, u] - 1 and stamp[v] != g:
+                stamp[v] = g
+                queue[n] = v
+                n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _summarise_source(
+    p,
+    free,
+    cells,
+    nbr,
+    dist,
+    fov_half,
+    reach2,
+    count,
+    ssin,
+    scos,
+    memo,
+    queue,
+    stamp,
+    pos,
+    best,
+    choice,
+    chain,
+):
+    memo[:] = -1
+    stamp[:] = -1
+    succ_a = np.empty(4, np.int64)
+    succ_pos = np.empty(4, np.int64)
+    succ_mask = np.empty(4, np.int64)
+    for g in range(dist.shape[0]):
+        if dist[g, p] < 1:
+            continue
+        n = _region(p, g, dist, nbr, queue, stamp)
+        for i in range(n):
+            pos[queue[i]] = i
+        for i in range(n - 1, -1, -1):
+            u = queue[i]
+            n_succ = 0
+            for a in range(4):
+                v = nbr[u, a]
+                if v >= 0 and dist[g, v] == dist[g, u] - 1:
+                    succ_a[n_succ] = a
+                    succ_pos[n_succ] = pos[v]
+                    succ_mask[n_succ] = _view_mask(free, cells, p, v, fov_half, reach2, memo)
+                    n_succ += 1
+            for k in range(8):
+                top = -1
+                pick = -1
+                for j in range(n_succ):
+                    c = best[succ_pos[j], k] + ((succ_mask[j] >> k) & 1)
+                    if c > top:
+                        top = c
+                        pick = succ_a[j]
+                best[i, k] = 0 if pick < 0 else top
+                choice[i, k] = pick
+        for k in range(8):
+            m = 0
+            u = p
+            while choice[pos[u], k] >= 0:
+                u = nbr[u, choice[pos[u], k]]
+                chain[m] = u
+                m += 1
+            acc_s = 0.0
+            acc_c = 0.0
+            seen = 0
+            for i in range(m - 1, -1, -1):
+                v = chain[i]
+                if (_view_mask(free, cells, p, v, fov_half, reach2, memo) >> k) & 1:
+                    dx = float(cells[v, 0] - cells[p, 0])
+                    dy = float(cells[v, 1] - cells[p, 1])
+                    r = math.hypot(dx, dy)
+                    acc_s = dy / r + acc_s
+                    acc_c = dx / r + acc_c
+                    seen += 1
+                else:
+                    acc_s = 0.0 + acc_s
+                    acc_c = 0.0 + acc_c
+            count[g, 8 * p + k] = seen
+            ssin[g, 8 * p + k] = acc_s
+            scos[g, 8 * p + k] = acc_c
+
+
+@njit(cache=True, parallel=True)
+def summarise_all(free, cells, nbr, dist, sources, fov_half, reach2, count, ssin, scos, chunks):
+    """Fill ``count``/``ssin``/``scos`` ``(G, S)`` for every state of the ``sources`` cells.
+
+    Sources are split into ``chunks`` contiguous runs processed in parallel, each with its own
+    scratch buffers.
+    """
+    n_cells = cells.shape[0]
+    n_src = sources.shape[0]
+    for c in prange(chunks):
+        lo = c * n_src // chunks
+        hi = (c + 1) * n_src // chunks
+        memo = np.empty(n_cells, np.int16)
+        queue = np.empty(n_cells, np.int64)
+        stamp = np.empty(n_cells, np.int64)
+        pos = np.empty(n_cells, np.int64)
+        best = np.empty((n_cells, 8), np.int32)
+        choice = np.empty((n_cells, 8), np.int8)
+        chain = np.empty(n_cells, np.int64)
+        for i in range(lo, hi):
+            _summarise_source(
+                sources[i],
+                free,
+                cells,
+                nbr,
+                dist,
+                fov_half,
+                reach2,
+                count,
+                ssin,
+                scos,
+                memo,
+                queue,
+                stamp,
+                pos,
+                best,
+                choice,
+                chain,
+            )
+
+
+@njit(cache=True, parallel=True)
+def bellman_sweep(r, v, held, next_state, slip_idx, slip_p, gamma, v_out):
+    """One synchronous Bellman backup for all hypotheses; returns ``sum |v_out - v|``.
+
+    Args:
+        r, v: ``(G, S)`` entry rewards and current values.
+        held: ``(G, S)`` bool, states whose value is fixed (terminal or unreachable).
+        next_state: ``(S, 7)`` realised-action successors.
+        slip_idx, slip_p: ``(7, 3)`` the non-zero columns of each slip row and their weights
+            (padded with weight 0).
+    """
+    n_goals, n_states = r.shape
+    total = np.zeros(n_goals)
+    for g in prange(n_goals):
+        w = np.empty(n_states)
+        for s in range(n_states):
+            w[s] = r[g, s] + gamma * v[g, s]
+        acc = 0.0
+        for s in range(n_states):
+            if held[g, s]:
+                v_out[g, s] = v[g, s]
+                continue
+            top = -np.inf
+            for a in range(7):
+                q = 0.0
+                for j in range(3):
+                    p = slip_p[a, j]
+                    if p != 0.0:
+                        q += p * w[next_state[s, slip_idx[a, j]]]
+                if q > top:
+                    top = q
+            v_out[g, s] = top
+            acc += abs(top - v[g, s])
+        total[g] = acc
+    return total.sum()

@@ -1,0 +1,241 @@
+"""Policy tables on disk: a compact, versioned binary format with a checksum, and a cache.
+
+File layout (little-endian)::
+
+    b"AISLPOL\\x01"          8 bytes, magic + format version
+    header length             uint32
+    header                    UTF-8 JSON: key, params, goal ids, shapes, dtypes, offsets
+    arrays                    raw bytes, in header order
+    sha256                    32 bytes, over everything before it
+
+``q``, ``v`` and ``theta_goal`` are stored as float32 when that changes no decision (same optimal
+and worst action and the same consistency of every action in every state, observations within
+1e-4); otherwise as float64. ``reachable`` is bit-packed. Files are written to a temporary name,
+fsynced and renamed, so a reader never sees a partial file; a file whose checksum or header does
+not verify is reported, never served.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import struct
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.actions import Action
+from shared.core.layout import Layout
+from shared.core.params import ModelParams
+from shared.core.policy import PolicyTables
+
+MAGIC = b"AISLPOL\x01"
+FORMAT_VERSION = 1
+OBS_TOL = 1e-4
+
+
+class PolicyStoreError(ValueError):
+    """A stored policy file is unreadable, corrupt or for another layout."""
+
+
+def policy_key(layout: Layout, params: ModelParams) -> str:
+    """Content address of a layout's tables: hash of geometry, goals and model parameters."""
+    h = hashlib.sha256()
+    h.update(f"aislesight-policy-v{FORMAT_VERSION}|".encode())
+    h.update(layout.fingerprint().encode())
+    h.update(json.dumps(params.as_dict(), sort_keys=True).encode())
+    return h.hexdigest()[:32]
+
+
+TIE_REL = 1e-6
+
+
+def float32_is_safe(q: npt.NDArray[np.float64]) -> bool:
+    """True when storing ``q`` as float32 changes no decision and no observation by > 1e-4.
+
+    A decision is the optimal action, the worst action and the consistency of each action; it
+    counts as changed unless the float64 gains already tie within a relative 1e-6 (then either
+    choice is the same decision).
+    """
+    q32 = q.astype(np.float32).astype(np.float64)
+    tie = TIE_REL * np.maximum(1.0, np.abs(q).max(axis=2))
+    g, s = np.indices(q.shape[:2])
+    best64, worst64 = q.max(axis=2), q.min(axis=2)
+    if np.any(q[g, s, np.argmax(q32, axis=2)] < best64 - tie):
+        return False
+    if np.any(q[g, s, np.argmin(q32, axis=2)] > worst64 + tie):
+        return False
+    stay = int(Action.STAY)
+    gap64 = q - q[:, :, stay : stay + 1]
+    gap32 = q32 - q32[:, :, stay : stay + 1]
+    flipped = (gap64 >= -1e-9 * np.abs(q).max(axis=2, keepdims=True)) != (
+        gap32 >= -1e-9 * np.abs(q32).max(axis=2, keepdims=True)
+    )
+    if np.any(flipped & (np.abs(gap64) > tie[:, :, None])):
+        return False
+    spread = np.where(best64 - worst64 > 0, best64 - worst64, 1.0)[:, :, None]
+    lo32, hi32 = q32.min(axis=2, keepdims=True), q32.max(axis=2, keepdims=True)
+    spread32 = np.where(hi32 - lo32 > 0, hi32 - lo32, 1.0)
+    obs64 = (q - worst64[:, :, None]) / spread
+    return bool(np.abs(obs64 - (q32 - lo32) / spread32).max() <= OBS_TOL)
+
+
+def _encode(tables: PolicyTables, key: str, params: ModelParams) -> bytes:
+    precision = np.float32 if float32_is_safe(tables.q) else np.float64
+    arrays = {
+        "q": np.ascontiguousarray(tables.q, dtype=precision),
+        "v": np.ascontiguousarray(tables.v, dtype=precision),
+        "theta_goal": np.ascontiguousarray(tables.theta_goal, dtype=precision),
+        "reachable": np.packbits(tables.reachable, axis=None),
+    }
+    entries, offset = [], 0
+    for name, arr in arrays.items():
+        entries.append(
+            {
+                "name": name,
+                "dtype": arr.dtype.str,
+                "shape": list(arr.shape),
+                "offset": offset,
+                "nbytes": arr.nbytes,
+            }
+        )
+        offset += arr.nbytes
+    header = {
+        "format_version": FORMAT_VERSION,
+        "key": key,
+        "params": params.as_dict(),
+        "goal_ids": list(tables.goal_ids),
+        "iterations": tables.iterations,
+        "reachable_shape": list(tables.reachable.shape),
+        "arrays": entries,
+    }
+    head = json.dumps(header, sort_keys=True).encode()
+    body = (
+        MAGIC + struct.pack("<I", len(head)) + head + b"".join(a.tobytes() for a in arrays.values())
+    )
+    return body + hashlib.sha256(body).digest()
+
+
+def _decode(data: bytes, source: str) -> tuple[PolicyTables, dict[str, Any]]:
+    if len(data) < len(MAGIC) + 4 + 32 or data[: len(MAGIC)] != MAGIC:
+        raise PolicyStoreError(f"{source}: not a policy file (bad magic or truncated)")
+    body, digest = data[:-32], data[-32:]
+    if hashlib.sha256(body).digest() != digest:
+        raise PolicyStoreError(f"{source}: checksum mismatch (file is corrupt)")
+    (n,) = struct.unpack("<I", body[len(MAGIC) : len(MAGIC) + 4])
+    start = len(MAGIC) + 4
+    try:
+        header = json.loads(body[start : start + n])
+        blob = memoryview(body)[start + n :]
+        arrays = {}
+        for e in header["arrays"]:
+            raw = blob[e["offset"] : e["offset"] + e["nbytes"]]
+            arrays[e["name"]] = np.frombuffer(raw, dtype=e["dtype"]).reshape(e["shape"])
+        shape = tuple(header["reachable_shape"])
+        reachable = np.unpackbits(arrays["reachable"])[: int(np.prod(shape))].astype(bool)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise PolicyStoreError(f"{source}: malformed header: {exc}") from None
+    tables = PolicyTables(
+        goal_ids=tuple(header["goal_ids"]),
+        q=arrays["q"].astype(np.float64),
+        v=arrays["v"].astype(np.float64),
+        reachable=reachable.reshape(shape),
+        theta_goal=arrays["theta_goal"].astype(np.float64),
+        iterations=int(header["iterations"]),
+    )
+    return tables, header
+
+
+def save_tables(path: str | Path, tables: PolicyTables, key: str, params: ModelParams) -> int:
+    """Write atomically (temporary file, fsync, rename); returns the size in bytes."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    data = _encode(tables, key, params)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    dir_fd = os.open(target.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+    return len(data)
+
+
+def load_tables(path: str | Path, expect_key: str | None = None) -> PolicyTables:
+    """Read and verify a policy file (checksum, format, and key when given)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise PolicyStoreError(f"{p}: cannot read policy file: {exc.strerror or exc}") from None
+    tables, header = _decode(data, str(p))
+    if header.get("format_version") != FORMAT_VERSION:
+        raise PolicyStoreError(
+            f"{p}: format version {header.get('format_version')} is not {FORMAT_VERSION}"
+        )
+    if expect_key is not None and header.get("key") != expect_key:
+        raise PolicyStoreError(f"{p}: holds tables for key {header.get('key')}, not {expect_key}")
+    return tables
+
+
+@dataclass(frozen=True)
+class CacheResult:
+    """What :meth:`PolicyCache.get_or_build` did.
+
+    Attributes:
+        tables: The tables.
+        key: Content address.
+        path: The file they live in.
+        cached: True when read from disk rather than built.
+        nbytes: File size.
+        rebuilt_reason: Why a present file was not used (corrupt, ...), else ``None``.
+    """
+
+    tables: PolicyTables
+    key: str
+    path: Path
+    cached: bool
+    nbytes: int
+    rebuilt_reason: str | None = None
+
+
+class PolicyCache:
+    """Content-addressed policy files in one directory (``<key>.aislpol``)."""
+
+    def __init__(self, directory: str | Path) -> None:
+        self.directory = Path(directory)
+
+    def path_for(self, key: str) -> Path:
+        """Where the tables of ``key`` live."""
+        return self.directory / f"{key}.aislpol"
+
+    def get_or_build(self, layout: Layout, params: ModelParams, build: Any) -> CacheResult:
+        """Load the tables of ``(layout, params)``, or build them with ``build(layout, params)``
+        and store them. A corrupt file is rebuilt, never served."""
+        key = policy_key(layout, params)
+        path = self.path_for(key)
+        reason = None
+        if path.exists():
+            try:
+                tables = load_tables(path, expect_key=key)
+                if tables.goal_ids == layout.goal_ids and tables.n_states == layout.n_states:
+                    return CacheResult(tables, key, path, True, path.stat().st_size)
+                reason = f"{path}: tables do not match the layout's goals or states"
+            except PolicyStoreError as exc:
+                reason = str(exc)
+        tables = build(layout, params)
+        nbytes = save_tables(path, tables, key, params)
+        return CacheResult(tables, key, path, False, nbytes, reason)

@@ -1,0 +1,66 @@
+"""The compiled fast path computes exactly what the pure core defines."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shared.core.layout import Layout
+from shared.core.params import ModelParams
+from shared.core.planning import summarise_paths
+from shared.core.policy import build_policy
+from shared.core.visibility import line_of_sight
+from shared.fast.build import build_policy_fast, path_summaries
+from shared.fast.kernels import line_of_sight as fast_los
+from tests.helpers import small_layouts
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    small_layouts(max_w=7, max_h=6, max_goals=3),
+    st.sampled_from([60.0, 90.0, 120.0, 360.0]),
+    st.sampled_from([None, 2.0, 3.5]),
+)
+def test_path_summaries_equal_core_bit_for_bit(lay: Layout, fov: float, rng: float | None) -> None:
+    params = ModelParams(fov_deg=fov, vision_range_m=rng)
+    count, ssin, scos = path_summaries(lay, params)
+    states = np.arange(lay.n_states)
+    for g in range(len(lay.goals)):
+        core = summarise_paths(lay, params, g, states)
+        assert np.array_equal(count[g], core.count)
+        assert np.array_equal(ssin[g], core.sum_sin)
+        assert np.array_equal(scos[g], core.sum_cos)
+
+
+@settings(max_examples=30, deadline=None)
+@given(small_layouts(max_w=7, max_h=7, max_goals=1))
+def test_line_of_sight_equals_core(lay: Layout) -> None:
+    cells = lay.cells.tolist()
+    free = np.ascontiguousarray(lay.free)
+    for x0, y0 in cells:
+        for x1, y1 in cells:
+            assert fast_los(free, x0, y0, x1, y1) == line_of_sight(lay.free, x0, y0, x1, y1)
+
+
+@settings(max_examples=15, deadline=None)
+@given(small_layouts(max_w=6, max_h=5, max_goals=3))
+def test_fast_build_equals_core_build(lay: Layout) -> None:
+    params = ModelParams()
+    core, fast = build_policy(lay, params), build_policy_fast(lay, params)
+    assert fast.iterations == core.iterations
+    assert np.array_equal(fast.theta_goal, core.theta_goal)
+    assert np.allclose(fast.v, core.v, rtol=0, atol=1e-9)
+    assert np.allclose(fast.q, core.q, rtol=0, atol=1e-9)
+    assert np.array_equal(fast.reachable, core.reachable)
+
+
+def test_fast_build_on_the_paper_map_keeps_every_decision() -> None:
+    from pathlib import Path
+
+    from shared.layout_file import load_layout
+
+    loaded = load_layout(Path(__file__).resolve().parents[2] / "examples/paper/layout.json")
+    core = build_policy(loaded.layout, loaded.model)
+    fast = build_policy_fast(loaded.layout, loaded.model)
+    assert np.array_equal(fast.theta_goal, core.theta_goal)
+    assert fast.q == pytest.approx(core.q, abs=1e-9)

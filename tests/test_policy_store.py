@@ -1,0 +1,90 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shared.core.params import ModelParams
+from shared.core.policy import build_policy
+from shared.policy_store import (
+    PolicyCache,
+    PolicyStoreError,
+    float32_is_safe,
+    load_tables,
+    policy_key,
+    save_tables,
+)
+from tests.helpers import layout_from_rows
+
+LAY = layout_from_rows(["......", ".##.#.", "......"], {"a": (0, 0), "b": (5, 2)})
+
+
+@pytest.fixture(scope="module")
+def tables():  # type: ignore[no-untyped-def]
+    return build_policy(LAY, ModelParams())
+
+
+def test_round_trip_keeps_every_decision(tmp_path: Path, tables) -> None:  # type: ignore[no-untyped-def]
+    key = policy_key(LAY, ModelParams())
+    n = save_tables(tmp_path / "t.aislpol", tables, key, ModelParams())
+    assert n == (tmp_path / "t.aislpol").stat().st_size
+    back = load_tables(tmp_path / "t.aislpol", expect_key=key)
+    assert back.goal_ids == tables.goal_ids and back.iterations == tables.iterations
+    assert np.array_equal(back.reachable, tables.reachable)
+    assert np.allclose(back.q, tables.q, rtol=1e-6)
+    assert list(tmp_path.iterdir()) == [tmp_path / "t.aislpol"]  # no temporary left behind
+
+
+def test_key_depends_on_layout_and_parameters() -> None:
+    other = layout_from_rows(["......", ".##.#.", "......"], {"a": (0, 0), "b": (4, 2)})
+    keys = {
+        policy_key(LAY, ModelParams()),
+        policy_key(other, ModelParams()),
+        policy_key(LAY, ModelParams(gamma=0.99)),
+    }
+    assert len(keys) == 3
+    assert policy_key(LAY, ModelParams()) == policy_key(LAY, ModelParams())
+
+
+def test_corruption_is_detected(tmp_path: Path, tables) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "t.aislpol"
+    save_tables(path, tables, "k", ModelParams())
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(PolicyStoreError, match="checksum mismatch"):
+        load_tables(path)
+    path.write_bytes(bytes(data[:10]))
+    with pytest.raises(PolicyStoreError, match="not a policy file"):
+        load_tables(path)
+    save_tables(path, tables, "k", ModelParams())
+    with pytest.raises(PolicyStoreError, match="not other"):
+        load_tables(path, expect_key="other")
+
+
+def test_cache_builds_once_and_rebuilds_corrupt_files(tmp_path: Path) -> None:
+    calls = []
+
+    def build(layout, params):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        return build_policy(layout, params)
+
+    cache = PolicyCache(tmp_path)
+    first = cache.get_or_build(LAY, ModelParams(), build)
+    second = cache.get_or_build(LAY, ModelParams(), build)
+    assert (first.cached, second.cached, len(calls)) == (False, True, 1)
+    assert np.allclose(first.tables.q, second.tables.q, rtol=1e-6)
+    first.path.write_bytes(first.path.read_bytes()[:-1] + b"\x00")
+    third = cache.get_or_build(LAY, ModelParams(), build)
+    assert not third.cached and len(calls) == 2
+    assert third.rebuilt_reason is not None and "checksum" in third.rebuilt_reason
+    assert load_tables(third.path).iterations == first.tables.iterations
+
+
+def test_float32_check() -> None:
+    q = np.array([[[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]]])
+    assert float32_is_safe(q)
+    tied = np.array([[[-101.08854634] * 2 + [-107.0] * 5]])
+    assert float32_is_safe(tied)  # an exact tie: either optimal action is the same decision
+    # gains spread over 6e-5 around -100: float32 steps (7.6e-6) move observations by > 1e-4
+    close = np.array([[[-100.0 + 1e-5 * i for i in range(7)]]])
+    assert not float32_is_safe(close)

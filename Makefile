@@ -36,6 +36,7 @@ pytest: install
 test: lint types pytest
 
 bench: install
+	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
 	$(BIN)/python bench/policy_build.py
 
 clean:

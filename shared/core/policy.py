@@ -37,6 +37,9 @@ class PolicyTables:
         reachable: ``(G, C)`` bool, the goal can be reached from the cell.
         theta_goal: ``(G, S)`` float, average orientation of the visible path, radians.
         iterations: Value-iteration sweeps.
+        region_box: Optional ``(G, C, 4)`` int bounding box ``(x_lo, x_hi, y_lo, y_hi)`` of each
+            cell and its shortest-path region to each goal (what an incremental rebuild needs
+            to know which orientations a change can reach); ``None`` when not recorded.
     """
 
     goal_ids: tuple[str, ...]
@@ -45,6 +48,7 @@ class PolicyTables:
     reachable: npt.NDArray[np.bool_]
     theta_goal: FloatArray
     iterations: int
+    region_box: npt.NDArray[np.int16] | None = None
 
     @property
     def n_states(self) -> int:

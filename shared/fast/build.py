@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numba
 import numpy as np
@@ -20,23 +21,26 @@ _CHUNKS_PER_THREAD = 8
 
 
 def path_summaries(
-    layout: Layout, params: ModelParams, sources: npt.ArrayLike | None = None
-) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
+    layout: Layout, params: ModelParams, todo: npt.NDArray[np.bool_] | None = None
+) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray, npt.NDArray[np.int16]]:
     """Visible part of every state's vision-biased path to every goal.
 
     Args:
-        sources: Cell indices to compute (default: all); other states are left at zero.
+        todo: Optional ``(G, C)`` bool, the (goal, cell) pairs to compute (default: all);
+            other entries are left at zero.
 
     Returns:
-        ``(count, sum_sin, sum_cos)``, each ``(G, S)``.
+        ``(count, sum_sin, sum_cos, box)``: the first three ``(G, S)``, ``box`` ``(G, C, 4)``.
     """
-    n_goals, n_states = len(layout.goals), layout.n_states
+    n_goals, n_states, n_cells = len(layout.goals), layout.n_states, layout.n_cells
     count = np.zeros((n_goals, n_states), dtype=np.int64)
     ssin = np.zeros((n_goals, n_states))
     scos = np.zeros((n_goals, n_states))
-    src = np.arange(layout.n_cells) if sources is None else np.asarray(sources, dtype=np.int64)
+    box = np.zeros((n_goals, n_cells, 4), dtype=np.int64)
+    mask = np.ones((n_goals, n_cells), dtype=bool) if todo is None else np.asarray(todo, bool)
+    src = np.nonzero(mask.any(axis=0))[0].astype(np.int64)
     if src.size == 0:
-        return count, ssin, scos
+        return count, ssin, scos, box.astype(np.int16)
     reach2 = math.inf
     if params.vision_range_m is not None:
         reach = params.vision_range_m / layout.cell_size_m
@@ -53,25 +57,27 @@ def path_summaries(
         count,
         ssin,
         scos,
+        box,
+        np.ascontiguousarray(mask),
         chunks,
     )
-    return count, ssin, scos
+    return count, ssin, scos, box.astype(np.int16)
+
+
+def orientations(count: npt.NDArray[np.int64], ssin: FloatArray, scos: FloatArray) -> FloatArray:
+    """``(G, S)`` average orientations (eq. 2) from path summaries."""
+    states = np.arange(count.shape[1])
+    rows = [
+        average_orientation(PathSummary(count[g], ssin[g], scos[g]), states)
+        for g in range(count.shape[0])
+    ]
+    return np.stack(rows) if rows else np.zeros((0, count.shape[1]))
 
 
 def goal_orientations(layout: Layout, params: ModelParams) -> FloatArray:
     """``(G, S)`` average orientation of the visible path (eq. 2), compiled."""
-    count, ssin, scos = path_summaries(layout, params)
-    states = np.arange(layout.n_states)
-    return (
-        np.stack(
-            [
-                average_orientation(PathSummary(count[g], ssin[g], scos[g]), states)
-                for g in range(len(layout.goals))
-            ]
-        )
-        if len(layout.goals)
-        else np.zeros((0, layout.n_states))
-    )
+    count, ssin, scos, _ = path_summaries(layout, params)
+    return orientations(count, ssin, scos)
 
 
 def value_iteration(
@@ -82,9 +88,15 @@ def value_iteration(
     params: ModelParams,
     progress: Progress | None = None,
     unreachable: npt.NDArray[np.bool_] | None = None,
+    v0: FloatArray | None = None,
 ) -> ValueResult:
-    """``shared.core.mdp.value_iteration`` with a compiled, sparse-slip Bellman sweep."""
-    v = np.zeros_like(r)
+    """``shared.core.mdp.value_iteration`` with a compiled, sparse-slip Bellman sweep.
+
+    Args:
+        v0: Optional ``(G, S)`` starting values (a warm start; default zeros).
+    """
+    v = np.zeros_like(r) if v0 is None else np.array(v0, dtype=np.float64)
+    v[terminal] = 0.0
     held = terminal.copy()
     if unreachable is not None:
         v[unreachable] = r[unreachable] / (1.0 - params.gamma)
@@ -122,5 +134,7 @@ def build_policy_fast(
     """The policy tables of ``layout``, with the compiled kernels for paths and sweeps."""
     if progress is not None:
         progress("vision-biased paths", 0.0)
-    theta = goal_orientations(layout, params)
-    return build_policy(layout, params, progress, theta_goal=theta, solver=value_iteration)
+    count, ssin, scos, box = path_summaries(layout, params)
+    theta = orientations(count, ssin, scos)
+    tables = build_policy(layout, params, progress, theta_goal=theta, solver=value_iteration)
+    return replace(tables, region_box=box)

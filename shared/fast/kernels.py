@@ -113,6 +113,8 @@ def _summarise_source(
     count,
     ssin,
     scos,
+    box,
+    todo,
     memo,
     queue,
     stamp,
@@ -127,11 +129,21 @@ def _summarise_source(
     succ_pos = np.empty(4, np.int64)
     succ_mask = np.empty(4, np.int64)
     for g in range(dist.shape[0]):
-        if dist[g, p] < 1:
+        if not todo[g, p] or dist[g, p] < 1:
             continue
         n = _region(p, g, dist, nbr, queue, stamp)
+        x_lo, x_hi, y_lo, y_hi = cells[p, 0], cells[p, 0], cells[p, 1], cells[p, 1]
         for i in range(n):
-            pos[queue[i]] = i
+            u = queue[i]
+            pos[u] = i
+            x_lo = min(x_lo, cells[u, 0])
+            x_hi = max(x_hi, cells[u, 0])
+            y_lo = min(y_lo, cells[u, 1])
+            y_hi = max(y_hi, cells[u, 1])
+        box[g, p, 0] = x_lo
+        box[g, p, 1] = x_hi
+        box[g, p, 2] = y_lo
+        box[g, p, 3] = y_hi
         for i in range(n - 1, -1, -1):
             u = queue[i]
             n_succ = 0
@@ -180,8 +192,12 @@ def _summarise_source(
 
 
 @njit(cache=True, parallel=True)
-def summarise_all(free, cells, nbr, dist, sources, fov_half, reach2, count, ssin, scos, chunks):
-    """Fill ``count``/``ssin``/``scos`` ``(G, S)`` for every state of the ``sources`` cells.
+def summarise_all(
+    free, cells, nbr, dist, sources, fov_half, reach2, count, ssin, scos, box, todo, chunks
+):
+    """Fill ``count``/``ssin``/``scos`` ``(G, S)`` for the states of the ``sources`` cells and
+    the goals where ``todo[g, cell]``; ``box[g, cell]`` receives the bounding box
+    ``(x_lo, x_hi, y_lo, y_hi)`` of the source and its shortest-path region.
 
     Sources are split into ``chunks`` contiguous runs processed in parallel, each with its own
     scratch buffers.
@@ -210,6 +226,8 @@ def summarise_all(free, cells, nbr, dist, sources, fov_half, reach2, count, ssin
                 count,
                 ssin,
                 scos,
+                box,
+                todo,
                 memo,
                 queue,
                 stamp,

@@ -23,7 +23,7 @@ from tests.helpers import small_layouts
 )
 def test_path_summaries_equal_core_bit_for_bit(lay: Layout, fov: float, rng: float | None) -> None:
     params = ModelParams(fov_deg=fov, vision_range_m=rng)
-    count, ssin, scos = path_summaries(lay, params)
+    count, ssin, scos, _ = path_summaries(lay, params)
     states = np.arange(lay.n_states)
     for g in range(len(lay.goals)):
         core = summarise_paths(lay, params, g, states)

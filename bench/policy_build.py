@@ -1,0 +1,304 @@
+"""Offline build benchmark. One command (after ``make install``)::
+
+    .venv/bin/python bench/policy_build.py            # all cases
+    .venv/bin/python bench/policy_build.py --quick    # paper map and one warehouse only
+
+Each case runs in a fresh process, so its peak memory is its own. Printed per case: states,
+goals, cold seconds, incremental seconds (one rack block moved), peak MB, table bytes; then two
+ratios measured in the same run: against the straightforward reference implementation on the
+paper map, and the value-iteration sweep against pymdptoolbox's ``ValueIteration`` on the
+identical MDP; then the fitted growth exponents of the cold build in free cells and in goals.
+
+Maps come from ``$AISLESIGHT_DATA_DIR/maps/movingai`` (default ``../shared/data`` next to the
+repository); where they are absent, the generated Moving-AI-like warehouse stands in and the
+other maps are skipped with a note. JIT compilation happens once per process before timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from shared.core.generator import movingai_like_warehouse, pick_candidates  # noqa: E402
+from shared.core.layout import Goal, Layout  # noqa: E402
+from shared.core.params import ModelParams  # noqa: E402
+
+WAREHOUSES = (
+    "warehouse-10-20-10-2-1",
+    "warehouse-10-20-10-2-2",
+    "warehouse-20-40-10-2-1",
+    "warehouse-20-40-10-2-2",
+)
+
+
+def data_dir() -> Path:
+    env = os.environ.get("AISLESIGHT_DATA_DIR")
+    return Path(env) if env else ROOT.parent / "shared" / "data"
+
+
+def warehouse(name: str, n_goals: int, seed: int = 0) -> Layout | None:
+    """A Moving AI warehouse map with ``n_goals`` pick locations next to racks."""
+    path = data_dir() / "maps" / "movingai" / f"{name}.map"
+    if not path.exists():
+        if name == WAREHOUSES[0]:
+            return movingai_like_warehouse(n_goals=n_goals, seed=seed)
+        return None
+    from shared.importers.movingai import read_movingai_map
+
+    free = read_movingai_map(path)
+    cands = pick_candidates(free, ~free)
+    rng = np.random.default_rng(seed)
+    chosen = [cands[i] for i in sorted(rng.choice(len(cands), n_goals, replace=False))]
+    return Layout(name, free, tuple(Goal(f"pick-{i:02d}", c) for i, c in enumerate(chosen)))
+
+
+def moved_block(layout: Layout) -> Layout:
+    """The layout with one rack block shifted one cell east (a robot moved it)."""
+    free = layout.free.copy()
+    racks = ~free
+    ys, xs = np.nonzero(racks[1:-1, 1:-1])
+    y0, x0 = int(ys[len(ys) // 2]) + 1, int(xs[len(xs) // 2]) + 1
+    x1 = x0
+    while racks[y0, x1 + 1]:
+        x1 += 1
+    y1 = y0
+    while racks[y1 + 1, x0]:
+        y1 += 1
+    goal_cells = {g.cell for g in layout.goals}
+    target = [(x, y) for y in range(y0, y1 + 1) for x in (x1 + 1,)]
+    if any(c in goal_cells or not free[c[1], c[0]] for c in target):
+        return layout
+    free[y0 : y1 + 1, x0] = True
+    free[y0 : y1 + 1, x1 + 1] = False
+    return Layout(layout.name + "-moved", free, layout.goals, layout.cell_size_m, layout.origin_m)
+
+
+def run_case(spec: dict[str, object]) -> dict[str, object]:
+    """Time one build in this process (JIT warmed on a tiny map first)."""
+    from shared.fast.build import build_policy_fast
+    from shared.policy_store import policy_key, save_tables
+
+    _warm()
+    name, n_goals = str(spec["map"]), int(spec["goals"])  # type: ignore[call-overload]
+    if name == "paper":
+        from shared.layout_file import load_layout
+
+        layout = load_layout(ROOT / "examples/paper/layout.json").layout
+    else:
+        maybe = warehouse(name, n_goals)
+        if maybe is None:
+            return {"map": name, "skipped": "map file not found"}
+        layout = maybe
+    params = ModelParams()
+    start = time.perf_counter()
+    tables = build_policy_fast(layout, params)
+    cold = time.perf_counter() - start
+    out: dict[str, object] = {
+        "map": name,
+        "cells": layout.n_cells,
+        "states": layout.n_states,
+        "goals": len(layout.goals),
+        "iterations": tables.iterations,
+        "cold_s": cold,
+    }
+    if spec.get("incremental"):
+        from shared.fast.incremental import rebuild
+
+        changed = moved_block(layout)
+        start = time.perf_counter()
+        rebuild(layout, tables, changed, params)
+        out["incremental_s"] = time.perf_counter() - start
+    with tempfile.TemporaryDirectory() as tmp:
+        out["bytes"] = save_tables(
+            Path(tmp) / "t.aislpol", tables, policy_key(layout, params), params
+        )
+    out["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return out
+
+
+def _warm() -> None:
+    from shared.core.layout import parse_grid
+    from shared.fast.build import build_policy_fast
+
+    tiny = Layout("warm", parse_grid(["....", ".#..", "...."]), (Goal("a", (3, 2)),))
+    build_policy_fast(tiny, ModelParams())
+
+
+def reference_ratio() -> tuple[float, float]:
+    """Seconds of the reference solver and of the fast build on the paper map."""
+    from shared.core import reference
+    from shared.fast.build import build_policy_fast
+    from shared.layout_file import load_layout
+
+    _warm()
+    loaded = load_layout(ROOT / "examples/paper/layout.json")
+    start = time.perf_counter()
+    reference.solve(loaded.layout, loaded.model)
+    ref_s = time.perf_counter() - start
+    runs = []
+    for _ in range(5):
+        start = time.perf_counter()
+        build_policy_fast(loaded.layout, loaded.model)
+        runs.append(time.perf_counter() - start)
+    return ref_s, float(np.median(runs))
+
+
+def mdptoolbox_ratio(layout: Layout, sweeps: int = 50) -> tuple[float, float, float]:
+    """Per-sweep seconds of pymdptoolbox and of ours on one hypothesis; max |V| difference."""
+    import mdptoolbox.mdp
+    import scipy.sparse as sp
+
+    from shared.core.actions import slip_matrix
+    from shared.core.mdp import goal_state_mask, next_state_table, rewards
+    from shared.fast.build import goal_orientations
+
+    _warm()
+    params = ModelParams(max_iterations=sweeps, eta=1e-300)
+    one = Layout(layout.name, layout.free, layout.goals[:1])
+    r = rewards(one, params, goal_orientations(one, params))
+    nxt, slip, term = next_state_table(one), slip_matrix(params.slip_eps), goal_state_mask(one)
+    n = one.n_states
+    matrices, expected = [], np.zeros((n, 7))
+    for a in range(7):
+        rows, cols, vals = [], [], []
+        for b in range(7):
+            if slip[a, b] > 0:
+                rows.append(np.arange(n))
+                cols.append(nxt[:, b])
+                vals.append(np.full(n, slip[a, b]))
+                expected[:, a] += slip[a, b] * r[0, nxt[:, b]]
+        m = sp.csr_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
+        )
+        goal = np.nonzero(term[0])[0]
+        keep = sp.diags((~term[0]).astype(float))
+        absorb = sp.csr_matrix((np.ones(goal.size), (goal, goal)), shape=(n, n))
+        matrices.append(sp.csr_matrix(keep @ m + absorb))
+        expected[goal, a] = 0.0
+
+    class Sweeps(mdptoolbox.mdp.ValueIteration):  # type: ignore[misc]
+        """pymdptoolbox's value iteration for exactly ``max_iter`` sweeps. Its constructor's
+        iteration-bound estimate is skipped: it is O(S^2) dense work, not part of a sweep."""
+
+        def _boundIter(self, epsilon: float) -> None:
+            self.max_iter = sweeps
+
+    for m in matrices:  # our own check: every row a probability distribution
+        assert np.allclose(np.asarray(m.sum(axis=1)).ravel(), 1.0)
+    check = mdptoolbox.mdp._util.check
+    mdptoolbox.mdp._util.check = lambda *args: None  # its validation densifies (S, S) arrays
+    try:
+        vi = Sweeps(matrices, expected, params.gamma, epsilon=1e-300, max_iter=sweeps)
+    finally:
+        mdptoolbox.mdp._util.check = check
+    start = time.perf_counter()
+    vi.run()
+    theirs = (time.perf_counter() - start) / vi.iter
+    start = time.perf_counter()
+    ours_v = _fixed_sweeps(nxt, slip, r, term, vi.iter, params.gamma)
+    ours = (time.perf_counter() - start) / vi.iter
+    diff = float(np.abs(np.asarray(vi.V) - ours_v[0]).max())
+    return theirs, ours, diff
+
+
+def _fixed_sweeps(nxt, slip, r, term, sweeps, gamma):  # type: ignore[no-untyped-def]
+    from shared.fast import kernels
+
+    v = np.zeros_like(r)
+    idx = np.zeros((7, 3), dtype=np.int64)
+    w = np.zeros((7, 3))
+    for a in range(7):
+        cols = np.nonzero(slip[a])[0]
+        idx[a, : cols.size], w[a, : cols.size] = cols, slip[a, cols]
+    out = np.empty_like(v)
+    for _ in range(sweeps):
+        kernels.bellman_sweep(r, v, term, nxt, idx, w, gamma, out)
+        v, out = out, v
+    return v
+
+
+def spawn(spec: dict[str, object]) -> dict[str, object]:
+    res = subprocess.run(
+        [sys.executable, __file__, "--case", json.dumps(spec)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if res.returncode != 0:
+        return {"map": spec["map"], "skipped": res.stderr.strip().splitlines()[-1]}
+    return dict(json.loads(res.stdout.strip().splitlines()[-1]))
+
+
+def exponent(xs: list[float], ys: list[float]) -> float:
+    return float(np.polyfit(np.log(xs), np.log(ys), 1)[0])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--case", help=argparse.SUPPRESS)
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    if args.case:
+        print(json.dumps(run_case(json.loads(args.case))))
+        return
+    maps = WAREHOUSES[:1] if args.quick else WAREHOUSES
+    specs = [{"map": "paper", "goals": 3, "incremental": False}]
+    specs += [{"map": m, "goals": 10, "incremental": True} for m in maps]
+    if not args.quick:
+        specs += [{"map": WAREHOUSES[3], "goals": 20, "incremental": True}]
+        specs += [{"map": WAREHOUSES[0], "goals": g, "incremental": False} for g in (1, 5, 20)]
+    rows = [spawn(s) for s in specs]
+    print(
+        f"{'map':<26}{'states':>9}{'goals':>6}{'iters':>6}{'cold s':>9}{'incr s':>9}"
+        f"{'peak MB':>9}{'bytes':>12}"
+    )
+    for r in rows:
+        if "skipped" in r:
+            print(f"{r['map']:<26}  skipped: {r['skipped']}")
+            continue
+        incr = f"{r['incremental_s']:.2f}" if "incremental_s" in r else "-"
+        print(
+            f"{r['map']:<26}{r['states']:>9}{r['goals']:>6}{r['iterations']:>6}"
+            f"{r['cold_s']:>9.2f}{incr:>9}{r['peak_mb']:>9.0f}{r['bytes']:>12}"
+        )
+    ref_s, fast_s = reference_ratio()
+    print(
+        f"\nreference implementation on the paper map: {ref_s:.2f} s; fast build "
+        f"{fast_s * 1000:.1f} ms; ratio {ref_s / fast_s:.0f}x"
+    )
+    lay = warehouse(WAREHOUSES[0], 10)
+    assert lay is not None
+    theirs, ours, diff = mdptoolbox_ratio(lay)
+    print(
+        f"value-iteration sweep, {WAREHOUSES[0]}, one hypothesis: pymdptoolbox "
+        f"{theirs * 1000:.2f} ms, ours {ours * 1000:.2f} ms, ratio {theirs / ours:.1f}x "
+        f"(max |V| difference after the same sweeps {diff:.1e})"
+    )
+    ten = [r for r in rows if "cold_s" in r and r["goals"] == 10 and r["map"] != "paper"]
+    if len(ten) >= 2:
+        k = exponent([float(r["cells"]) for r in ten], [float(r["cold_s"]) for r in ten])
+        print(f"cold build ~ cells^{k:.2f} over {len(ten)} warehouse maps (10 goals)")
+    by_goals = sorted(
+        (r for r in rows if r.get("map") == WAREHOUSES[0] and "cold_s" in r),
+        key=lambda r: int(str(r["goals"])),
+    )
+    if len(by_goals) >= 2:
+        k = exponent([float(r["goals"]) for r in by_goals], [float(r["cold_s"]) for r in by_goals])
+        goals = ", ".join(str(r["goals"]) for r in by_goals)
+        print(f"cold build ~ goals^{k:.2f} on {WAREHOUSES[0]} (goals {goals})")
+
+
+if __name__ == "__main__":
+    main()

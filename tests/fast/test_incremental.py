@@ -1,0 +1,92 @@
+"""Incremental rebuilds equal cold builds on every kind of change."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shared.core.layout import Goal, Layout
+from shared.core.params import ModelParams
+from shared.fast.build import build_policy_fast
+from shared.fast.incremental import plan_reuse, rebuild
+from tests.helpers import layout_from_rows, small_layouts
+
+PARAMS = ModelParams()
+
+
+def assert_same(a, b) -> None:  # type: ignore[no-untyped-def]
+    assert a.goal_ids == b.goal_ids and a.iterations == b.iterations
+    for name in ("q", "v", "theta_goal", "reachable", "region_box"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def toggled(lay: Layout, cells: list[tuple[int, int]]) -> Layout | None:
+    free = lay.free.copy()
+    goals = {g.cell for g in lay.goals}
+    for x, y in cells:
+        if (x, y) in goals:
+            return None
+        free[y, x] = not free[y, x]
+    if not free.any():
+        return None
+    return Layout(lay.name, free, lay.goals)
+
+
+@settings(max_examples=40, deadline=None)
+@given(small_layouts(max_w=7, max_h=6, max_goals=3), st.data())
+def test_tiles_blocked_or_freed(lay: Layout, data: st.DataObject) -> None:
+    n = data.draw(st.integers(1, 3))
+    cells = data.draw(
+        st.lists(
+            st.tuples(st.integers(0, lay.width - 1), st.integers(0, lay.height - 1)),
+            min_size=n,
+            max_size=n,
+            unique=True,
+        )
+    )
+    new = toggled(lay, cells)
+    if new is None:
+        return
+    assert_same(
+        rebuild(lay, build_policy_fast(lay, PARAMS), new, PARAMS), build_policy_fast(new, PARAMS)
+    )
+
+
+@settings(max_examples=25, deadline=None)
+@given(small_layouts(max_w=7, max_h=6, max_goals=3), st.data())
+def test_goals_added_removed_or_moved(lay: Layout, data: st.DataObject) -> None:
+    cells = [tuple(c) for c in lay.cells.tolist()]
+    free_spots = [c for c in cells if c not in {g.cell for g in lay.goals}]
+    goals = list(lay.goals)
+    kind = data.draw(st.sampled_from(["add", "remove", "move"]))
+    if kind == "add" and free_spots:
+        goals.append(Goal("new", data.draw(st.sampled_from(free_spots))))
+    elif kind == "remove" and len(goals) > 1:
+        goals.pop(data.draw(st.integers(0, len(goals) - 1)))
+    elif kind == "move" and free_spots:
+        i = data.draw(st.integers(0, len(goals) - 1))
+        goals[i] = Goal(goals[i].id, data.draw(st.sampled_from(free_spots)))
+    new = Layout(lay.name, lay.free, tuple(goals))
+    assert_same(
+        rebuild(lay, build_policy_fast(lay, PARAMS), new, PARAMS), build_policy_fast(new, PARAMS)
+    )
+
+
+def test_moved_rack_block_reuses_most_orientations() -> None:
+    rows = [
+        "..................",
+        ".####..####..####.",
+        ".####..####..####.",
+        "..................",
+        ".####..####..####.",
+        ".####..####..####.",
+        "..................",
+    ]
+    lay = layout_from_rows(rows, {"a": (0, 0), "b": (17, 6), "c": (8, 3)})
+    moved = [r for r in rows]
+    moved[1] = ".####...####.####."
+    moved[2] = ".####...####.####."
+    new = layout_from_rows(moved, {"a": (0, 0), "b": (17, 6), "c": (8, 3)})
+    old_tables = build_policy_fast(lay, PARAMS)
+    todo, _ = plan_reuse(lay, old_tables, new)
+    assert 0 < todo.mean() < 0.8
+    assert_same(rebuild(lay, old_tables, new, PARAMS), build_policy_fast(new, PARAMS))

@@ -10,7 +10,8 @@ File layout (little-endian)::
 
 ``q``, ``v`` and ``theta_goal`` are stored as float32 when that changes no decision (same optimal
 and worst action and the same consistency of every action in every state, observations within
-1e-4); otherwise as float64. ``reachable`` is bit-packed. Files are written to a temporary name,
+1e-4); otherwise as float64. ``reachable`` is bit-packed;
+``region_box`` (what an incremental rebuild needs) is int16. Files are written to a temporary name,
 fsynced and renamed, so a reader never sees a partial file; a file whose checksum or header does
 not verify is reported, never served.
 """
@@ -60,32 +61,39 @@ def float32_is_safe(q: npt.NDArray[np.float64]) -> bool:
 
     A decision is the optimal action, the worst action and the consistency of each action; it
     counts as changed unless the float64 gains already tie within a relative 1e-6 (then either
-    choice is the same decision).
+    choice is the same decision). Checked one hypothesis at a time to bound memory.
     """
+    return all(_float32_safe_one(q[g]) for g in range(q.shape[0]))
+
+
+def _float32_safe_one(q: npt.NDArray[np.float64]) -> bool:
+    """:func:`float32_is_safe` for one hypothesis, ``q`` ``(S, 7)``."""
     q32 = q.astype(np.float32).astype(np.float64)
-    tie = TIE_REL * np.maximum(1.0, np.abs(q).max(axis=2))
-    g, s = np.indices(q.shape[:2])
-    best64, worst64 = q.max(axis=2), q.min(axis=2)
-    if np.any(q[g, s, np.argmax(q32, axis=2)] < best64 - tie):
+    scale = np.maximum(1.0, np.abs(q).max(axis=1))
+    tie = TIE_REL * scale
+    rows = np.arange(q.shape[0])
+    best64, worst64 = q.max(axis=1), q.min(axis=1)
+    if np.any(q[rows, np.argmax(q32, axis=1)] < best64 - tie):
         return False
-    if np.any(q[g, s, np.argmin(q32, axis=2)] > worst64 + tie):
+    if np.any(q[rows, np.argmin(q32, axis=1)] > worst64 + tie):
         return False
     stay = int(Action.STAY)
-    gap64 = q - q[:, :, stay : stay + 1]
-    gap32 = q32 - q32[:, :, stay : stay + 1]
-    flipped = (gap64 >= -1e-9 * np.abs(q).max(axis=2, keepdims=True)) != (
-        gap32 >= -1e-9 * np.abs(q32).max(axis=2, keepdims=True)
+    gap64 = q - q[:, stay : stay + 1]
+    gap32 = q32 - q32[:, stay : stay + 1]
+    flipped = (gap64 >= -1e-9 * scale[:, None]) != (
+        gap32 >= -1e-9 * np.maximum(1.0, np.abs(q32).max(axis=1))[:, None]
     )
-    if np.any(flipped & (np.abs(gap64) > tie[:, :, None])):
+    if np.any(flipped & (np.abs(gap64) > tie[:, None])):
         return False
-    spread = np.where(best64 - worst64 > 0, best64 - worst64, 1.0)[:, :, None]
-    lo32, hi32 = q32.min(axis=2, keepdims=True), q32.max(axis=2, keepdims=True)
+    spread = np.where(best64 - worst64 > 0, best64 - worst64, 1.0)[:, None]
+    lo32, hi32 = q32.min(axis=1, keepdims=True), q32.max(axis=1, keepdims=True)
     spread32 = np.where(hi32 - lo32 > 0, hi32 - lo32, 1.0)
-    obs64 = (q - worst64[:, :, None]) / spread
+    obs64 = (q - worst64[:, None]) / spread
     return bool(np.abs(obs64 - (q32 - lo32) / spread32).max() <= OBS_TOL)
 
 
-def _encode(tables: PolicyTables, key: str, params: ModelParams) -> bytes:
+def _encode(tables: PolicyTables, key: str, params: ModelParams) -> list[bytes | memoryview]:
+    """The file's parts, in order (the checksum is appended by the writer)."""
     precision = np.float32 if float32_is_safe(tables.q) else np.float64
     arrays = {
         "q": np.ascontiguousarray(tables.q, dtype=precision),
@@ -93,6 +101,8 @@ def _encode(tables: PolicyTables, key: str, params: ModelParams) -> bytes:
         "theta_goal": np.ascontiguousarray(tables.theta_goal, dtype=precision),
         "reachable": np.packbits(tables.reachable, axis=None),
     }
+    if tables.region_box is not None:
+        arrays["region_box"] = np.ascontiguousarray(tables.region_box, dtype=np.int16)
     entries, offset = [], 0
     for name, arr in arrays.items():
         entries.append(
@@ -115,10 +125,9 @@ def _encode(tables: PolicyTables, key: str, params: ModelParams) -> bytes:
         "arrays": entries,
     }
     head = json.dumps(header, sort_keys=True).encode()
-    body = (
-        MAGIC + struct.pack("<I", len(head)) + head + b"".join(a.tobytes() for a in arrays.values())
-    )
-    return body + hashlib.sha256(body).digest()
+    parts: list[bytes | memoryview] = [MAGIC, struct.pack("<I", len(head)), head]
+    parts += [a.reshape(-1).view(np.uint8).data for a in arrays.values()]
+    return parts
 
 
 def _decode(data: bytes, source: str) -> tuple[PolicyTables, dict[str, Any]]:
@@ -147,19 +156,26 @@ def _decode(data: bytes, source: str) -> tuple[PolicyTables, dict[str, Any]]:
         reachable=reachable.reshape(shape),
         theta_goal=arrays["theta_goal"].astype(np.float64),
         iterations=int(header["iterations"]),
+        region_box=arrays["region_box"].copy() if "region_box" in arrays else None,
     )
     return tables, header
 
 
 def save_tables(path: str | Path, tables: PolicyTables, key: str, params: ModelParams) -> int:
-    """Write atomically (temporary file, fsync, rename); returns the size in bytes."""
+    """Write atomically (temporary file, fsync, rename), streaming the arrays; returns the size
+    in bytes."""
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    data = _encode(tables, key, params)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
+    size = 0
     try:
+        digest = hashlib.sha256()
         with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
+            for part in _encode(tables, key, params):
+                digest.update(part)
+                handle.write(part)
+                size += len(part)
+            handle.write(digest.digest())
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, target)
@@ -171,7 +187,7 @@ def save_tables(path: str | Path, tables: PolicyTables, key: str, params: ModelP
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
-    return len(data)
+    return size + 32
 
 
 def load_tables(path: str | Path, expect_key: str | None = None) -> PolicyTables:

@@ -31,6 +31,7 @@ def test_round_trip_keeps_every_decision(tmp_path: Path, tables) -> None:  # typ
     assert back.goal_ids == tables.goal_ids and back.iterations == tables.iterations
     assert np.array_equal(back.reachable, tables.reachable)
     assert np.allclose(back.q, tables.q, rtol=1e-6)
+    assert back.region_box is None
     assert list(tmp_path.iterdir()) == [tmp_path / "t.aislpol"]  # no temporary left behind
 
 
@@ -88,3 +89,13 @@ def test_float32_check() -> None:
     # gains spread over 6e-5 around -100: float32 steps (7.6e-6) move observations by > 1e-4
     close = np.array([[[-100.0 + 1e-5 * i for i in range(7)]]])
     assert not float32_is_safe(close)
+
+
+def test_region_boxes_survive_a_round_trip(tmp_path: Path) -> None:
+    from shared.fast.build import build_policy_fast
+
+    fast = build_policy_fast(LAY, ModelParams())
+    save_tables(tmp_path / "f.aislpol", fast, "k", ModelParams())
+    back = load_tables(tmp_path / "f.aislpol")
+    assert back.region_box is not None and fast.region_box is not None
+    assert np.array_equal(back.region_box, fast.region_box)

@@ -94,9 +94,15 @@ class ValueResult:
 def q_values(
     next_state: IntArray, slip: FloatArray, r: FloatArray, v: FloatArray, gamma: float
 ) -> FloatArray:
-    """``(G, S, 7)`` expected value gain ``E[V | a]`` of each intended action (eq. 6's argument)."""
-    w = r + gamma * v  # (G, S): value of entering each state
-    return np.asarray(w[:, next_state] @ slip.T)
+    """``(G, S, 7)`` expected value gain ``E[V | a]`` of each intended action (eq. 6's argument).
+
+    Computed one hypothesis at a time, so the only ``(G, S, 7)`` array is the result.
+    """
+    q = np.empty((r.shape[0], r.shape[1], slip.shape[0]))
+    for g in range(r.shape[0]):
+        w = r[g] + gamma * v[g]  # (S,): value of entering each state
+        np.matmul(w[next_state], slip.T, out=q[g])
+    return q
 
 
 def value_iteration(

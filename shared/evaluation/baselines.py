@@ -1,0 +1,145 @@
+"""Baselines evaluated on the engine's own steps.
+
+* **Cost-based goal recognition** (Masters & Sardina 2017, single-observation form):
+  ``P(g | o) ∝ sigmoid(-beta (d(o, g) - d(s, g)))`` with ``s`` the walk's first cell, ``o`` the
+  current cell and ``d`` a shortest-path distance in **cells** on the layout's grid: ``grid4``
+  (4-connected, the moves the engine uses) or ``octile`` (8-connected, diagonals ``sqrt 2``).
+  Its top-1 ranking does not depend on ``beta``.
+* **Forward filtering**: the engine's HMM (same observations, same ``phi``, same emission rows,
+  same transitions, same start) with the normalised forward algorithm
+  ``alpha_t ∝ (alpha_{t-1} T) * B'_t`` instead of the Viterbi maximum.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.hmm import emission_row, initial_delta, phi, transition_matrix
+from shared.core.layout import Layout
+from shared.core.params import HmmParams
+from shared.core.planning import distance_fields
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+DEFAULT_BETA = 0.1
+
+
+def cost_based_probabilities(
+    dist: npt.ArrayLike, start: int, cells: Sequence[int], beta: float = DEFAULT_BETA
+) -> FloatArray:
+    """Goal probabilities of the cost-based recogniser at each observed cell.
+
+    Args:
+        dist: ``(G, C)`` int steps from every free cell to every goal, ``-1`` unreachable.
+        start: Cell index of the walk's start ``s``.
+        cells: ``(T,)`` cell index of the observation ``o`` at each step.
+        beta: Rationality ``beta`` per cell.
+
+    Returns:
+        ``(T, G)`` probabilities, rows summing to 1; an unreachable goal gets 0 (uniform when no
+        goal is reachable).
+    """
+    d = np.asarray(dist, dtype=np.float64)
+    idx = np.asarray(cells, dtype=np.int64)
+    if idx.size == 0:
+        return np.zeros((0, d.shape[0]))
+    d_obs = d[:, idx].T  # (T, G)
+    d_start = d[:, start][None, :]
+    ok = (d_obs >= 0) & (d_start >= 0)
+    x = np.where(ok, -beta * (d_obs - d_start), 0.0)
+    score = np.where(ok, 1.0 / (1.0 + np.exp(-x)), 0.0)
+    total = score.sum(axis=1, keepdims=True)
+    out: FloatArray = np.where(total > 0, score / np.where(total > 0, total, 1.0), 1.0 / d.shape[0])
+    return out
+
+
+def forward_filter(observations: npt.ArrayLike, hmm: HmmParams | None = None) -> FloatArray:
+    """Normalised forward probabilities of the desire HMM over a walk's observations.
+
+    Args:
+        observations: ``(T, N)`` observation vectors ``O`` of each step (the engine's).
+        hmm: HMM constants (default: the paper's).
+
+    Returns:
+        ``(T, N+2)`` filtered probabilities ``alpha_t``, each row summing to 1.
+    """
+    p = hmm or HmmParams()
+    obs = np.asarray(observations, dtype=np.float64)
+    n_steps, n_goals = obs.shape
+    t = transition_matrix(n_goals, p)
+    alpha = initial_delta(n_goals)
+    out = np.zeros((n_steps, n_goals + 2))
+    for i in range(n_steps):
+        recent = obs[max(0, i + 1 - p.window) : i + 1]
+        b = emission_row(obs[i], phi(recent), p)
+        a = (alpha @ t) * b
+        total = a.sum()
+        if not total > 0.0:
+            raise ValueError(f"forward step {i + 1} lost all probability mass")
+        alpha = a / total
+        out[i] = alpha
+    return out
+
+
+_OCTILE_STEPS = ((0, 1), (0, -1), (-1, 0), (1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1))
+
+
+def octile_distances(free: npt.ArrayLike, source: tuple[int, int]) -> FloatArray:
+    """Shortest 8-connected path length from ``source`` to every cell, in cells.
+
+    Diagonal steps cost ``sqrt(2)`` cells and may not cut a corner (both cells beside the
+    diagonal must be free), as in the Moving AI benchmarks.
+
+    Args:
+        free: ``(H, W)`` bool ``free[y, x]``.
+        source: ``(x, y)`` cell.
+
+    Returns:
+        ``(H, W)`` cells, ``inf`` where unreachable or blocked.
+    """
+    grid = np.asarray(free, dtype=bool)
+    h, w = grid.shape
+    dist = np.full((h, w), np.inf)
+    dist[source[1], source[0]] = 0.0
+    heap: list[tuple[float, int, int]] = [(0.0, source[0], source[1])]
+    diag = math.sqrt(2.0)
+    while heap:
+        d, x, y = heapq.heappop(heap)
+        if d > dist[y, x]:
+            continue
+        for dx, dy in _OCTILE_STEPS:
+            nx, ny = x + dx, y + dy
+            if not (0 <= nx < w and 0 <= ny < h and grid[ny, nx]):
+                continue
+            if dx and dy and not (grid[y, nx] and grid[ny, x]):
+                continue
+            nd = d + (diag if dx and dy else 1.0)
+            if nd < dist[ny, nx]:
+                dist[ny, nx] = nd
+                heapq.heappush(heap, (nd, nx, ny))
+    return dist
+
+
+def goal_distance_fields(layout: Layout, metric: str = "grid4") -> FloatArray:
+    """``(G, C)`` distance in cells from every free cell to every goal; ``-1`` if unreachable.
+
+    Args:
+        layout: The layout.
+        metric: ``"grid4"`` (4-connected steps: the engine's moves) or ``"octile"``
+            (8-connected, diagonals ``sqrt(2)``, no corner cutting).
+    """
+    if metric == "grid4":
+        return distance_fields(layout).astype(np.float64)
+    if metric != "octile":
+        raise ValueError(f"metric must be 'octile' or 'grid4', got {metric!r}")
+    cells = layout.cells
+    rows = []
+    for goal in layout.goals:
+        d = octile_distances(layout.free, goal.cell)[cells[:, 1], cells[:, 0]]
+        rows.append(np.where(np.isfinite(d), d, -1.0))
+    return np.stack(rows)

@@ -1,0 +1,361 @@
+"""Run the engine and the baselines over labelled walks and score them.
+
+Every walk is fed pose by pose to :func:`shared.core.intent.advance`, exactly as
+``aislesight replay --skip-invalid`` does (a rejected pose is counted and skipped). The baselines
+are evaluated on the engine's own steps: at step ``t`` the cost-based recogniser sees the cell
+the engine's action ``t`` ended in, and the forward filter sees the engine's observation vector
+``O_t``. So all methods are scored at exactly the same moments.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.intent import IntentModel, advance, new_track
+from shared.core.layout import Layout
+from shared.core.motion import Pose
+from shared.core.params import HmmParams, ModelParams, TrackingParams
+from shared.core.policy import PolicyTables
+from shared.evaluation import metrics as m
+from shared.evaluation.baselines import (
+    DEFAULT_BETA,
+    cost_based_probabilities,
+    forward_filter,
+    goal_distance_fields,
+)
+
+FloatArray = npt.NDArray[np.float64]
+CHECKPOINTS = (0.25, 0.5, 0.75, 1.0)
+CURVE = tuple(round(0.05 * i, 2) for i in range(1, 21))
+METHODS = ("engine", "forward", "cost", "cost8")
+METHOD_LABELS = {
+    "engine": "engine (Viterbi)",
+    "forward": "engine, forward filter",
+    "cost": "cost-based, 4-connected",
+    "cost8": "cost-based, octile",
+}
+COST_METRICS = {"cost": "grid4", "cost8": "octile"}
+
+
+@dataclass(frozen=True)
+class Walk:
+    """One labelled walk.
+
+    Attributes:
+        id: Unique name.
+        kind: ``thor``, ``shortest``, ``noisy``, ``suboptimal``, ``change`` or ``aimless``.
+        poses: Pose samples in time order.
+        true_goal: Index of the goal the walk ends at (after a switch: the new goal); ``None``
+            for an aimless walk.
+        first_goal: Goal before the switch of a ``change`` walk.
+        switch_pose: Index of the first pose walked towards the new goal.
+    """
+
+    id: str
+    kind: str
+    poses: tuple[Pose, ...]
+    true_goal: int | None
+    first_goal: int | None = None
+    switch_pose: int | None = None
+
+
+@dataclass(frozen=True)
+class Settings:
+    """One configuration of the engine and the harness (a named variant).
+
+    Attributes:
+        model: Offline MDP parameters.
+        hmm: HMM constants.
+        tracking: Pose-to-action rules.
+        cell_size_m: Cell side for maps imported at a chosen resolution (THÖR).
+        heading: THÖR headings: ``motion`` (derived by the engine) or ``given``.
+        beta: Rationality of the cost-based baseline, per cell.
+    """
+
+    model: ModelParams = field(default_factory=ModelParams)
+    hmm: HmmParams = field(default_factory=HmmParams)
+    tracking: TrackingParams = field(default_factory=TrackingParams)
+    cell_size_m: float = 0.5
+    heading: str = "motion"
+    beta: float = DEFAULT_BETA
+
+    def describe(self) -> dict[str, Any]:
+        """The settings as one flat mapping (for the JSON report)."""
+        out: dict[str, Any] = {}
+        out.update(self.model.as_dict())
+        out.update({f.name: getattr(self.hmm, f.name) for f in fields(self.hmm)})
+        out.update({f.name: getattr(self.tracking, f.name) for f in fields(self.tracking)})
+        out.update(cell_size_m=self.cell_size_m, heading=self.heading, beta=self.beta)
+        return out
+
+
+def _coerce(value: str, current: object) -> object:
+    if value.lower() in ("none", "null"):
+        return None
+    if isinstance(current, bool):
+        return value.lower() in ("1", "true", "yes")
+    if isinstance(current, int):
+        return int(value)
+    if isinstance(current, float) or current is None:
+        return float(value)
+    return value
+
+
+def apply_overrides(base: Settings, overrides: dict[str, str]) -> Settings:
+    """A copy of ``base`` with ``key=value`` overrides (any field of the parameter records).
+
+    Raises:
+        ValueError: on an unknown key or a bad value.
+    """
+    groups: dict[str, dict[str, object]] = {"model": {}, "hmm": {}, "tracking": {}, "top": {}}
+    for key, value in overrides.items():
+        for name, rec in (("model", base.model), ("hmm", base.hmm), ("tracking", base.tracking)):
+            if key in {f.name for f in fields(rec)}:
+                groups[name][key] = _coerce(value, getattr(rec, key))
+                break
+        else:
+            if key not in ("cell_size_m", "heading", "beta"):
+                raise ValueError(f"unknown setting {key!r}")
+            groups["top"][key] = value if key == "heading" else float(value)
+    from dataclasses import replace
+
+    return replace(
+        base,
+        model=replace(base.model, **groups["model"]),  # type: ignore[arg-type]
+        hmm=replace(base.hmm, **groups["hmm"]),  # type: ignore[arg-type]
+        tracking=replace(base.tracking, **groups["tracking"]),  # type: ignore[arg-type]
+        **groups["top"],  # type: ignore[arg-type]
+    )
+
+
+Builder = Callable[[Layout, ModelParams], PolicyTables]
+
+
+def make_builder(cache_dir: Path | None) -> Builder:
+    """The compiled table build, through a :class:`~shared.policy_store.PolicyCache` if given."""
+    from shared.fast.build import build_policy_fast
+
+    if cache_dir is None:
+        return lambda lay, params: build_policy_fast(lay, params)
+    from shared.policy_store import PolicyCache
+
+    cache = PolicyCache(cache_dir)
+    return lambda lay, params: (
+        cache.get_or_build(lay, params, lambda a, b: build_policy_fast(a, b)).tables
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class WalkRun:
+    """The estimates of every method on one walk.
+
+    Attributes:
+        walk: The walk.
+        probs: ``method -> (T, N)`` goal probabilities per step.
+        p_irrational: ``method -> (T,)`` P(irrational) (engine and forward filter only).
+        irrational_first: ``method -> (T,)`` bool, ``irrational`` is the most likely state.
+        rejections: Rejected poses by reason code.
+        switch_row: Row of the first estimate revealed by a pose at or after the switch.
+    """
+
+    walk: Walk
+    probs: dict[str, FloatArray]
+    p_irrational: dict[str, FloatArray]
+    irrational_first: dict[str, npt.NDArray[np.bool_]]
+    rejections: Counter[str]
+    switch_row: int | None
+
+    @property
+    def n_steps(self) -> int:
+        """Number of engine steps ``T``."""
+        return int(self.probs["engine"].shape[0])
+
+
+def distances(layout: Layout) -> dict[str, FloatArray]:
+    """``method -> (G, C)`` goal distances (cells) of each cost-based baseline."""
+    return {meth: goal_distance_fields(layout, metric) for meth, metric in COST_METRICS.items()}
+
+
+def run_walk(
+    model: IntentModel,
+    walk: Walk,
+    beta: float = DEFAULT_BETA,
+    dists: dict[str, FloatArray] | None = None,
+) -> WalkRun:
+    """Feed a walk to the engine and evaluate the baselines on its steps.
+
+    Args:
+        model: The engine.
+        walk: The walk.
+        beta: Rationality of the cost-based baselines, per cell.
+        dists: :func:`distances` of the model's layout (computed when omitted).
+    """
+    layout = model.layout
+    dists = distances(layout) if dists is None else dists
+    n = len(layout.goals)
+    track = new_track(model)
+    rejections: Counter[str] = Counter()
+    viterbi, obs, cells, detected = [], [], [], []
+    index = layout.cell_index
+    start = -1
+    for pose in walk.poses:
+        track, estimates, rejection = advance(model, track, pose)
+        if rejection is not None:
+            rejections[rejection.code] += 1
+            continue
+        for est in estimates:
+            if start < 0:
+                start = int(index[est.motion.cell[1], est.motion.cell[0]])
+            viterbi.append(est.probabilities)
+            obs.append(est.observation)
+            cells.append(int(index[est.motion.next_cell[1], est.motion.next_cell[0]]))
+            detected.append(est.motion.detected_t_s)
+    empty = np.zeros((0, n + 2))
+    v = np.array(viterbi) if viterbi else empty
+    f = forward_filter(np.array(obs), model.hmm) if obs else empty
+    switch_row = None
+    if walk.switch_pose is not None:
+        t_switch = walk.poses[walk.switch_pose].t_s
+        later = [i for i, t in enumerate(detected) if t >= t_switch]
+        switch_row = later[0] if later else None
+    names = model.state_names
+    irr = names.index("irrational")
+    return WalkRun(
+        walk=walk,
+        probs={
+            "engine": m.goal_probabilities(v, n),
+            "forward": m.goal_probabilities(f, n),
+            **{
+                meth: cost_based_probabilities(d, max(start, 0), cells, beta)
+                for meth, d in dists.items()
+            },
+        },
+        p_irrational={"engine": v[:, irr], "forward": f[:, irr]},
+        irrational_first={
+            "engine": np.argmax(v, axis=1) == irr if v.size else np.zeros(0, bool),
+            "forward": np.argmax(f, axis=1) == irr if f.size else np.zeros(0, bool),
+        },
+        rejections=rejections,
+        switch_row=switch_row,
+    )
+
+
+def run_walks(
+    model: IntentModel, walks: Sequence[Walk], beta: float = DEFAULT_BETA
+) -> list[WalkRun]:
+    """:func:`run_walk` over every walk."""
+    dists = distances(model.layout)
+    return [run_walk(model, w, beta, dists) for w in walks]
+
+
+def _fmt(x: float | None) -> float | None:
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
+
+
+def goal_scores(runs: Sequence[WalkRun], method: str) -> dict[str, Any]:
+    """Top-1 accuracy, convergence and calibration of one method over labelled walks."""
+    labelled = [r for r in runs if r.walk.true_goal is not None and r.n_steps > 0]
+    checkpoints: dict[str, Any] = {}
+    for f in CHECKPOINTS:
+        hits, brier, loss = [], [], []
+        for r in labelled:
+            assert r.walk.true_goal is not None
+            row = m.checkpoint_row(r.n_steps, f)
+            assert row is not None
+            p = r.probs[method][row]
+            hits.append(m.top1_credit(p, r.walk.true_goal))
+            brier.append(m.brier_score(p, r.walk.true_goal))
+            loss.append(m.log_loss(p, r.walk.true_goal))
+        checkpoints[f"{f:.2f}"] = {
+            "top1": _fmt(m.nanmean(hits)),
+            "brier": _fmt(m.nanmean(brier)),
+            "log_loss": _fmt(m.nanmean(loss)),
+        }
+    curve = []
+    for f in CURVE:
+        vals = [
+            m.top1_at_fractions(r.probs[method], r.walk.true_goal, [f])[0]
+            for r in labelled
+            if r.walk.true_goal is not None
+        ]
+        curve.append(_fmt(m.nanmean(vals)))
+    conv = [
+        m.convergence_fraction(r.probs[method], r.walk.true_goal)
+        for r in labelled
+        if r.walk.true_goal is not None
+    ]
+    return {
+        "n_walks": len(labelled),
+        "checkpoints": checkpoints,
+        "curve": {"fractions": list(CURVE), "top1": curve},
+        "convergence": {
+            "median": m.median_with_never(conv),
+            "mean_never_as_1": _fmt(m.nanmean([1.0 if c is None else c for c in conv])),
+            "never": sum(c is None for c in conv),
+        },
+    }
+
+
+def irrational_scores(
+    runs: Sequence[WalkRun], method: str, goal_kinds: Sequence[str]
+) -> dict[str, Any]:
+    """AUROC of P(irrational) (max and final over the walk), false alarms and detections.
+
+    Positives: ``aimless`` walks; negatives: walks of ``goal_kinds``. Walks without steps are
+    left out (counted).
+    """
+    pos = [r for r in runs if r.walk.kind == "aimless" and r.n_steps > 0]
+    neg = [r for r in runs if r.walk.kind in goal_kinds and r.n_steps > 0]
+    out: dict[str, Any] = {"n_aimless": len(pos), "n_goal_directed": len(neg)}
+    for name, pick in (("max", np.max), ("final", lambda a: a[-1])):
+        out[f"auroc_{name}"] = _fmt(
+            m.auroc(
+                [pick(r.p_irrational[method]) for r in pos],
+                [pick(r.p_irrational[method]) for r in neg],
+            )
+        )
+    out["false_alarm_rate"] = _fmt(
+        m.nanmean([float(r.irrational_first[method].any()) for r in neg])
+    )
+    out["detection_rate"] = _fmt(m.nanmean([float(r.irrational_first[method].any()) for r in pos]))
+    out["false_alarm_by_kind"] = {
+        k: _fmt(
+            m.nanmean([float(r.irrational_first[method].any()) for r in neg if r.walk.kind == k])
+        )
+        for k in goal_kinds
+    }
+    return out
+
+
+def change_scores(runs: Sequence[WalkRun], method: str) -> dict[str, Any]:
+    """Change-of-mind delays (steps) of one method."""
+    delays: list[float | None] = []
+    for r in runs:
+        if r.walk.kind != "change" or r.switch_row is None or r.walk.true_goal is None:
+            continue
+        d = m.change_of_mind_delay(r.probs[method], r.walk.true_goal, r.switch_row)
+        delays.append(None if d is None else float(d))
+    within = [d is not None and d <= 5 for d in delays]
+    return {
+        "n_walks": len(delays),
+        "median_delay_steps": m.median_with_never(delays),
+        "never": sum(d is None for d in delays),
+        "share_within_5": _fmt(m.nanmean([float(w) for w in within])) if delays else None,
+        "delays": delays,
+    }
+
+
+def rejection_counts(runs: Sequence[WalkRun]) -> dict[str, int]:
+    """Rejected poses by reason over all walks."""
+    total: Counter[str] = Counter()
+    for r in runs:
+        total.update(r.rejections)
+    return dict(sorted(total.items()))

@@ -1,0 +1,173 @@
+"""The two evaluation suites: THÖR experiment 1 and synthetic walks on a Moving AI warehouse.
+
+Data come from ``$AISLESIGHT_DATA_DIR`` (default: ``shared/data`` next to the repository):
+``thor/exp1/...`` and ``maps/movingai/warehouse-10-20-10-2-1.map``. Without the THÖR files the
+THÖR suite is skipped with a reason; without the warehouse map the generated grid of the same
+shape (:func:`shared.core.generator.movingai_like_warehouse`) is used.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared.core.generator import movingai_like_warehouse
+from shared.core.intent import IntentModel
+from shared.core.layout import Layout
+from shared.evaluation.harness import (
+    METHODS,
+    Builder,
+    Settings,
+    WalkRun,
+    change_scores,
+    goal_scores,
+    irrational_scores,
+    rejection_counts,
+    run_walks,
+)
+from shared.evaluation.synthetic import (
+    GOAL_DIRECTED,
+    KINDS,
+    WalkConfig,
+    pick_goals,
+    warehouse_walks,
+)
+from shared.evaluation.thor import load_thor, thor_available
+
+WAREHOUSE_MAP = Path("maps") / "movingai" / "warehouse-10-20-10-2-1.map"
+N_WAREHOUSE_GOALS = 10
+ENGINE_METHODS = ("engine", "forward")
+
+
+def default_data_dir() -> Path:
+    """``$AISLESIGHT_DATA_DIR``, else ``shared/data`` beside the repository root."""
+    env = os.environ.get("AISLESIGHT_DATA_DIR")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2].parent / "shared" / "data"
+
+
+def _model(layout: Layout, s: Settings, build: Builder) -> IntentModel:
+    return IntentModel(layout, build(layout, s.model), s.hmm, s.tracking)
+
+
+def _methods(runs: list[WalkRun]) -> dict[str, Any]:
+    return {meth: goal_scores(runs, meth) for meth in METHODS}
+
+
+def evaluate_thor(
+    data_dir: Path, variants: Mapping[str, Settings], build: Builder
+) -> dict[str, Any]:
+    """Score every method and variant on THÖR experiment 1 run 2.
+
+    Returns:
+        ``{"skipped": reason}`` when the files are absent, else the report section.
+    """
+    thor_dir = data_dir / "thor"
+    reason = thor_available(thor_dir)
+    if reason is not None:
+        return {"skipped": reason}
+    out: dict[str, Any] = {"variants": {}}
+    for name, s in variants.items():
+        start = time.perf_counter()
+        imported, segs = load_thor(thor_dir, s.cell_size_m, s.heading)
+        lay = imported.layout
+        runs = run_walks(_model(lay, s, build), segs.walks, s.beta)
+        out["variants"][name] = {
+            "settings": s.describe(),
+            "dataset": {
+                "layout": f"{lay.name} {lay.width}x{lay.height}, {lay.n_cells} free cells, "
+                f"{lay.cell_size_m} m cells",
+                "segments": segs.n_segments,
+                "dropped_no_goal_within_3.5m": len(segs.dropped),
+                "labelled": len(segs.walks),
+                "without_steps": sum(r.n_steps == 0 for r in runs),
+                "poses": sum(len(w.poses) for w in segs.walks),
+                "steps": sum(r.n_steps for r in runs),
+                "rejected_poses": rejection_counts(runs),
+                "goals_snapped": [sn.id for sn in imported.snaps],
+                "true_goal_counts": _goal_counts(runs, lay.goal_ids),
+            },
+            "methods": _methods(runs),
+            "seconds": time.perf_counter() - start,
+        }
+    return out
+
+
+def _goal_counts(runs: list[WalkRun], goal_ids: tuple[str, ...]) -> dict[str, int]:
+    counts = {g: 0 for g in goal_ids}
+    for r in runs:
+        if r.walk.true_goal is not None:
+            counts[goal_ids[r.walk.true_goal]] += 1
+    return counts
+
+
+def warehouse_layout(data_dir: Path, n_goals: int = N_WAREHOUSE_GOALS, seed: int = 0) -> Layout:
+    """The Moving AI warehouse (or its generated twin) with ``n_goals`` seeded pick goals."""
+    path = data_dir / WAREHOUSE_MAP
+    if path.is_file():
+        from shared.importers.movingai import read_movingai_map
+
+        free, name = read_movingai_map(path), path.stem
+    else:
+        free, name = np.array(movingai_like_warehouse().free), "movingai-like-warehouse"
+    return Layout(name, free, pick_goals(np.array(free), n_goals, seed), 1.0)
+
+
+def evaluate_warehouse(
+    data_dir: Path,
+    variants: Mapping[str, Settings],
+    build: Builder,
+    seed: int = 0,
+    cfg: WalkConfig | None = None,
+    layout: Layout | None = None,
+) -> dict[str, Any]:
+    """Score every method and variant on seeded synthetic walks (1 m cells)."""
+    lay = layout or warehouse_layout(data_dir, seed=seed)
+    walks = warehouse_walks(lay, cfg, seed)
+    out: dict[str, Any] = {
+        "dataset": {
+            "layout": f"{lay.name} {lay.width}x{lay.height}, {lay.n_cells} free cells, 1.0 m cells",
+            "from_file": (data_dir / WAREHOUSE_MAP).is_file() and layout is None,
+            "goals": {g.id: list(g.cell) for g in lay.goals},
+            "seed": seed,
+            "walks": {k: sum(w.kind == k for w in walks) for k in KINDS},
+            "poses": sum(len(w.poses) for w in walks),
+        },
+        "variants": {},
+    }
+    seen: dict[tuple[Any, ...], str] = {}
+    for name, s in variants.items():
+        key = (s.model, s.hmm, s.tracking, s.beta)
+        if key in seen:  # differs only in THÖR-only settings (cell_size_m, heading)
+            out.setdefault("same_as", {})[name] = seen[key]
+            continue
+        seen[key] = name
+        start = time.perf_counter()
+        runs = run_walks(_model(lay, s, build), walks, s.beta)
+        directed = [r for r in runs if r.walk.kind in GOAL_DIRECTED]
+        out["variants"][name] = {
+            "settings": s.describe(),
+            "steps": sum(r.n_steps for r in runs),
+            "without_steps": sum(r.n_steps == 0 for r in runs),
+            "rejected_poses": rejection_counts(runs),
+            "methods": _methods(directed),
+            "by_kind_top1": {
+                k: {
+                    meth: goal_scores([r for r in runs if r.walk.kind == k], meth)["checkpoints"]
+                    for meth in METHODS
+                }
+                for k in GOAL_DIRECTED
+            },
+            "irrational": {
+                meth: irrational_scores(runs, meth, GOAL_DIRECTED) for meth in ENGINE_METHODS
+            },
+            "change_of_mind": {meth: change_scores(runs, meth) for meth in METHODS},
+            "seconds": time.perf_counter() - start,
+        }
+    return out

@@ -1,0 +1,174 @@
+"""The evaluation harness, walk generation, THÖR labelling and the report, on tiny maps."""
+
+import itertools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services.cli.evaluate_cmd import parse_variants
+from shared.core.generator import warehouse_layout
+from shared.core.intent import IntentModel
+from shared.core.layout import Layout
+from shared.core.motion import Pose
+from shared.core.params import ModelParams
+from shared.core.policy import build_policy
+from shared.evaluation.harness import Settings, Walk, apply_overrides, goal_scores, run_walk
+from shared.evaluation.report import plot_accuracy, report_markdown
+from shared.evaluation.suite import default_data_dir, evaluate_thor, evaluate_warehouse
+from shared.evaluation.synthetic import WalkConfig, WalkGenerator, bfs, pick_goals
+from shared.evaluation.thor import ThorRow, label_segments, load_thor, thor_available
+from tests.helpers import layout_from_rows
+
+ROWS = ["........", ".##..##.", "........", ".##..##.", "........"]
+LAY = layout_from_rows(ROWS, {"east": (7, 2), "west": (0, 2)})
+
+
+@pytest.fixture(scope="module")
+def model() -> IntentModel:
+    return IntentModel(LAY, build_policy(LAY, ModelParams()))
+
+
+def straight_east(y: float = 2.5) -> tuple[Pose, ...]:
+    return tuple(Pose(float(i), 0.5 + i, y, 0.0) for i in range(8))
+
+
+def test_run_walk_scores_all_methods_on_the_same_steps(model: IntentModel) -> None:
+    run = run_walk(model, Walk("w", "shortest", straight_east(), 0))
+    assert run.n_steps == 7
+    assert {k: v.shape for k, v in run.probs.items()} == {
+        "engine": (7, 2),
+        "forward": (7, 2),
+        "cost": (7, 2),
+        "cost8": (7, 2),
+    }
+    for probs in run.probs.values():
+        assert probs.sum(axis=1) == pytest.approx(np.ones(7))
+        assert int(np.argmax(probs[-1])) == 0  # walking east, east goal first at the end
+    assert not run.rejections
+    scores = goal_scores([run], "cost")
+    assert scores["checkpoints"]["1.00"]["top1"] == 1.0
+    assert scores["n_walks"] == 1
+
+
+def test_pose_in_a_rack_is_counted_and_skipped(model: IntentModel) -> None:
+    poses = list(straight_east())
+    poses.insert(2, Pose(1.7, 1.5, 3.5, 0.0))  # cell (1, 3) is a rack
+    run = run_walk(model, Walk("w", "thor", tuple(poses), 0))
+    assert run.rejections == {"in_rack": 1}
+    assert run.n_steps == 7
+
+
+def test_walk_without_steps_is_left_out(model: IntentModel) -> None:
+    run = run_walk(model, Walk("w", "thor", (Pose(0.0, 0.5, 2.5, None),), 0))
+    assert run.n_steps == 0
+    assert goal_scores([run], "engine")["n_walks"] == 0
+
+
+def test_switch_row_is_the_first_step_revealed_after_the_switch(model: IntentModel) -> None:
+    run = run_walk(model, Walk("w", "change", straight_east(), 0, first_goal=1, switch_pose=3))
+    assert run.switch_row == 2  # poses 1, 2 give steps 0, 1; pose 3 gives step 2
+
+
+def test_overrides_and_variants() -> None:
+    s = apply_overrides(Settings(), {"gamma": "0.99", "stay_after_s": "0.8", "heading": "given"})
+    assert s.model.gamma == 0.99 and s.tracking.stay_after_s == 0.8 and s.heading == "given"
+    assert apply_overrides(Settings(), {"vision_range_m": "none"}).model.vision_range_m is None
+    with pytest.raises(ValueError, match="unknown setting"):
+        apply_overrides(Settings(), {"nope": "1"})
+    v = parse_variants(["fov_deg=180"], ["wide:gamma=0.99,eps_r=2"])
+    assert list(v) == ["custom", "wide"]
+    assert v["wide"].model.fov_deg == 180 and v["wide"].model.eps_r == 2.0
+    assert list(parse_variants([], [])) == ["defaults"]
+
+
+@pytest.fixture(scope="module")
+def small_warehouse() -> Layout:
+    lay = warehouse_layout(2, 2, 4, 2, 2, 2, 1, seed=0)
+    return Layout("small", lay.free, pick_goals(np.array(lay.free), 3, seed=1))
+
+
+def adjacent(a: tuple[int, int], b: tuple[int, int]) -> bool:
+    return abs(a[0] - b[0]) + abs(a[1] - b[1]) <= 1
+
+
+def cells_of(lay: Layout, walk: Walk) -> list[tuple[int, int]]:
+    return [(math.floor(p.x_m), math.floor(p.y_m)) for p in walk.poses]
+
+
+def test_generated_walks_are_deterministic_and_well_formed(small_warehouse: Layout) -> None:
+    cfg = WalkConfig(n_per_kind=3, n_change=3, n_aimless=3, aimless_steps=10, min_distance=5)
+    walks = WalkGenerator(small_warehouse, cfg, seed=3).walks()
+    again = WalkGenerator(small_warehouse, cfg, seed=3).walks()
+    assert [w.poses for w in walks] == [w.poses for w in again]
+    assert [w.kind for w in walks].count("aimless") == 3
+    free = np.array(small_warehouse.free)
+    for w in walks:
+        cells = cells_of(small_warehouse, w)
+        assert all(free[y, x] for x, y in cells), w.id
+        assert all(adjacent(a, b) for a, b in itertools.pairwise(cells)), w.id
+        if w.true_goal is not None:
+            assert cells[-1] == small_warehouse.goals[w.true_goal].cell, w.id
+        if w.kind == "shortest":
+            assert w.true_goal is not None
+            d = bfs(free, small_warehouse.goals[w.true_goal].cell)
+            assert len(cells) - 1 == d[cells[0][1], cells[0][0]]
+        if w.kind == "change":
+            assert w.switch_pose is not None and w.first_goal is not None
+            da = bfs(free, small_warehouse.goals[w.first_goal].cell)
+            a, b = cells[w.switch_pose - 1], cells[w.switch_pose]
+            assert da[b[1], b[0]] >= da[a[1], a[0]]  # leaves A's shortest path at once
+
+
+def test_warehouse_suite_and_report(small_warehouse: Layout, tmp_path: Path) -> None:
+    cfg = WalkConfig(n_per_kind=2, n_change=2, n_aimless=4, aimless_steps=12, min_distance=5)
+    variants = parse_variants([], ["g99:gamma=0.99"])
+    section = evaluate_warehouse(
+        tmp_path, variants, build_policy, seed=0, cfg=cfg, layout=small_warehouse
+    )
+    assert section["dataset"]["walks"]["aimless"] == 4
+    v = section["variants"]["defaults"]
+    assert v["methods"]["engine"]["n_walks"] == 6
+    assert 0.0 <= v["irrational"]["engine"]["auroc_max"] <= 1.0
+    assert "cost" not in v["irrational"]
+    report = {"warehouse": section, "thor": evaluate_thor(tmp_path, variants, build_policy)}
+    assert "not found" in report["thor"]["skipped"]
+    text = report_markdown(report)
+    assert "Skipped" in text and "| engine (Viterbi) | g99 |" in text
+    json.dumps(report)
+    plot_accuracy(report, tmp_path / "a.png")
+    assert (tmp_path / "a.png").stat().st_size > 1000
+
+
+def row(t: float, pid: str, x: float, y: float, speed: float = 1.0) -> ThorRow:
+    return ThorRow(t, pid, x, y, speed, 0.5)
+
+
+def test_thor_labelling_rule() -> None:
+    goals = [("G1", 0.0, 0.0), ("G2", 10.0, 0.0)]
+    rows = [
+        row(0.0, "a", 5.0, 0.0),
+        row(0.4, "a", 8.0, 0.0, 0.0),  # 2 m from G2
+        row(0.0, "b", 5.0, 0.0),
+        row(0.4, "b", 5.0, 4.0),  # 6.4 m from either
+        row(0.0, "c", 3.0, 0.0),  # 3 m from G1
+    ]
+    segs = label_segments(rows, goals, ("G1", "G2"), heading="given")
+    assert segs.n_segments == 3 and segs.dropped == ("b",)
+    assert [(w.id, w.true_goal) for w in segs.walks] == [("thor-a", 1), ("thor-c", 0)]
+    assert [p.heading_rad for p in segs.walks[0].poses] == [0.5, None]  # none when standing
+    motion = label_segments(rows, goals, ("G1", "G2"))
+    assert all(p.heading_rad is None for w in motion.walks for p in w.poses)
+
+
+def test_real_thor_segments_load() -> None:
+    thor_dir = default_data_dir() / "thor"
+    reason = thor_available(thor_dir)
+    if reason is not None:
+        pytest.skip(f"real data not available: {reason} (set AISLESIGHT_DATA_DIR)")
+    imported, segs = load_thor(thor_dir)
+    assert imported.layout.cell_size_m == 0.5 and len(imported.layout.goals) == 5
+    assert 0 < len(segs.walks) <= segs.n_segments
+    assert len(segs.walks) + len(segs.dropped) == segs.n_segments

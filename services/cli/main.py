@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from services.cli import layout_cmd, policy_cmd, replay
+from services.cli import evaluate_cmd, layout_cmd, policy_cmd, replay
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_parser(sub)
     layout_cmd.add_parser(sub)
     policy_cmd.add_parser(sub)
+    evaluate_cmd.add_parser(sub)
     return parser
 
 

@@ -71,9 +71,13 @@ def build_policy(
             compiled implementation; computed here when omitted.
         solver: Optional replacement for :func:`value_iteration` with the same signature.
     """
-    if progress is not None:
-        progress("vision-biased paths", 0.0)
-    theta = goal_orientations(layout, params) if theta_goal is None else theta_goal
+    theta = theta_goal
+    if theta is None:
+        if progress is not None:
+            progress("vision-biased paths", 0.0)
+        theta = goal_orientations(layout, params)
+        if progress is not None:
+            progress("vision-biased paths", 1.0)
     r = rewards(layout, params, theta)
     nxt = next_state_table(layout)
     slip = slip_matrix(params.slip_eps)

@@ -18,16 +18,22 @@ from shared.fast import kernels
 
 FloatArray = npt.NDArray[np.float64]
 _CHUNKS_PER_THREAD = 8
+_BATCHES = 50
 
 
 def path_summaries(
-    layout: Layout, params: ModelParams, todo: npt.NDArray[np.bool_] | None = None
+    layout: Layout,
+    params: ModelParams,
+    todo: npt.NDArray[np.bool_] | None = None,
+    progress: Progress | None = None,
 ) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray, npt.NDArray[np.int16]]:
     """Visible part of every state's vision-biased path to every goal.
 
     Args:
         todo: Optional ``(G, C)`` bool, the (goal, cell) pairs to compute (default: all);
             other entries are left at zero.
+        progress: Optional ``(phase, fraction)`` callback; the sources are then processed in
+            batches and progress is reported after each.
 
     Returns:
         ``(count, sum_sin, sum_cos, box)``: the first three ``(G, S)``, ``box`` ``(G, C, 4)``.
@@ -45,22 +51,32 @@ def path_summaries(
     if params.vision_range_m is not None:
         reach = params.vision_range_m / layout.cell_size_m
         reach2 = reach * reach
-    chunks = max(1, min(src.size, numba.get_num_threads() * _CHUNKS_PER_THREAD))
-    kernels.summarise_all(
+    batches = [src] if progress is None else np.array_split(src, min(src.size, _BATCHES))
+    free, nbr, dist = (
         np.ascontiguousarray(layout.free),
-        layout.cells,
         neighbour_table(layout),
         distance_fields(layout),
-        src,
-        params.fov_rad / 2.0,
-        reach2,
-        count,
-        ssin,
-        scos,
-        box,
-        np.ascontiguousarray(mask),
-        chunks,
     )
+    todo_c = np.ascontiguousarray(mask)
+    for i, part in enumerate(batches):
+        chunks = max(1, min(part.size, numba.get_num_threads() * _CHUNKS_PER_THREAD))
+        kernels.summarise_all(
+            free,
+            layout.cells,
+            nbr,
+            dist,
+            part,
+            params.fov_rad / 2.0,
+            reach2,
+            count,
+            ssin,
+            scos,
+            box,
+            todo_c,
+            chunks,
+        )
+        if progress is not None:
+            progress("vision-biased paths", (i + 1) / len(batches))
     return count, ssin, scos, box.astype(np.int16)
 
 
@@ -132,9 +148,7 @@ def build_policy_fast(
     layout: Layout, params: ModelParams, progress: Progress | None = None
 ) -> PolicyTables:
     """The policy tables of ``layout``, with the compiled kernels for paths and sweeps."""
-    if progress is not None:
-        progress("vision-biased paths", 0.0)
-    count, ssin, scos, box = path_summaries(layout, params)
+    count, ssin, scos, box = path_summaries(layout, params, progress=progress)
     theta = orientations(count, ssin, scos)
     tables = build_policy(layout, params, progress, theta_goal=theta, solver=value_iteration)
     return replace(tables, region_box=box)

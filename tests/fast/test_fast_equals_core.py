@@ -64,3 +64,30 @@ def test_fast_build_on_the_paper_map_keeps_every_decision() -> None:
     fast = build_policy_fast(loaded.layout, loaded.model)
     assert np.array_equal(fast.theta_goal, core.theta_goal)
     assert fast.q == pytest.approx(core.q, abs=1e-9)
+
+
+@settings(max_examples=8, deadline=None)
+@given(small_layouts(max_w=4, max_h=4, max_goals=2))
+def test_fast_build_equals_reference(lay: Layout) -> None:
+    from shared.core import reference as ref
+
+    params = ModelParams(gamma=0.95, eta=1e-9)
+    fast = build_policy_fast(lay, params)
+    v, q, _ = ref.solve(lay, params)
+    for g, gid in enumerate(lay.goal_ids):
+        for s in range(lay.n_states):
+            st_ = lay.state_tuple(s)
+            assert fast.v[g, s] == pytest.approx(v[(gid, st_)], abs=1e-6)
+            for a, name in enumerate(ref.ACTIONS):
+                assert fast.q[g, s, a] == pytest.approx(q[(gid, st_, name)], abs=1e-6)
+
+
+def test_progress_is_reported_in_batches() -> None:
+    from tests.helpers import layout_from_rows
+
+    lay = layout_from_rows(["......", ".##.#.", "......"], {"a": (0, 0), "b": (5, 2)})
+    seen: list[tuple[str, float]] = []
+    build_policy_fast(lay, ModelParams(), progress=lambda phase, f: seen.append((phase, f)))
+    paths = [f for phase, f in seen if phase == "vision-biased paths"]
+    assert paths and paths[-1] == 1.0 and paths == sorted(paths)
+    assert any(phase == "value iteration" for phase, _ in seen)

@@ -105,6 +105,29 @@ def q_values(
     return q
 
 
+Sweep = Callable[
+    [FloatArray, FloatArray, npt.NDArray[np.bool_], IntArray, FloatArray, float],
+    tuple[FloatArray, float],
+]
+"""One synchronous Bellman backup: ``(r, v, held, next_state, slip, gamma) -> (v_new,
+sum |v_new - v|)``, with held states keeping their value."""
+
+
+def bellman_sweep(
+    r: FloatArray,
+    v: FloatArray,
+    held: npt.NDArray[np.bool_],
+    next_state: IntArray,
+    slip: FloatArray,
+    gamma: float,
+) -> tuple[FloatArray, float]:
+    """One backup of eq. (6) for all hypotheses: a gather and a ``(7, 7)`` product."""
+    w = r + gamma * v
+    v_new = np.asarray((w[:, next_state] @ slip.T).max(axis=2))
+    v_new[held] = v[held]
+    return v_new, float(np.abs(v_new - v).sum())
+
+
 def value_iteration(
     next_state: IntArray,
     slip: FloatArray,
@@ -113,6 +136,7 @@ def value_iteration(
     params: ModelParams,
     progress: Progress | None = None,
     unreachable: npt.NDArray[np.bool_] | None = None,
+    sweep: Sweep = bellman_sweep,
 ) -> ValueResult:
     """Bellman iteration (eq. 6) for all hypotheses until ``sum |V_j - V_{j-1}| < eta``.
 
@@ -124,6 +148,7 @@ def value_iteration(
         unreachable: Optional ``(G, S)`` mask of states that cannot reach the goal; their
             values are set to the closed-form fixed point ``r / (1 - gamma)`` and held (their
             entry rewards are all ``-(eps_r + pi)``, so this is exact).
+        sweep: The backup to iterate (e.g. a compiled one); :func:`bellman_sweep` by default.
     """
     v = np.zeros_like(r)
     held = terminal.copy()
@@ -132,23 +157,14 @@ def value_iteration(
         # state costs the same and the fixed point is known in closed form.
         v[unreachable] = r[unreachable] / (1.0 - params.gamma)
         held |= unreachable
-    v_held = v[held]
-    wn = np.empty((r.shape[0], r.shape[1], N_ACTIONS))
     residual = math.inf
-    # Reference scale for progress: log of the residual shrinks linearly at rate log(gamma).
-    first: float | None = None
+    first: float | None = None  # progress: log of the residual falls about linearly
     for it in range(1, params.max_iterations + 1):
-        w = r + params.gamma * v
-        np.take(w, next_state, axis=1, out=wn)
-        v_new = (wn @ slip.T).max(axis=2)
-        v_new[held] = v_held
-        residual = float(np.abs(v_new - v).sum())
-        v = v_new
-        if progress is not None:
+        v, residual = sweep(r, v, held, next_state, slip, params.gamma)
+        if progress is not None and residual > 0:
             first = residual if first is None else first
-            if first > 0 and residual > 0:
-                done = math.log(first / residual) / max(math.log(first / params.eta), 1e-12)
-                progress("value iteration", min(1.0, max(0.0, done)))
+            done = math.log(first / residual) / max(math.log(first / params.eta), 1e-12)
+            progress("value iteration", min(1.0, max(0.0, done)))
         if residual < params.eta:
             return ValueResult(v=v, iterations=it, residual=residual)
     raise ValueError(

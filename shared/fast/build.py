@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from functools import partial
 
 import numba
 import numpy as np
 import numpy.typing as npt
 
 from shared.core.layout import Layout, neighbour_table
-from shared.core.mdp import Progress, ValueResult
+from shared.core.mdp import Progress
+from shared.core.mdp import value_iteration as core_value_iteration
 from shared.core.params import ModelParams
 from shared.core.planning import PathSummary, average_orientation, distance_fields
 from shared.core.policy import PolicyTables, build_policy
@@ -96,27 +98,16 @@ def goal_orientations(layout: Layout, params: ModelParams) -> FloatArray:
     return orientations(count, ssin, scos)
 
 
-def value_iteration(
+def compiled_sweep(
+    r: FloatArray,
+    v: FloatArray,
+    held: npt.NDArray[np.bool_],
     next_state: npt.NDArray[np.int64],
     slip: FloatArray,
-    r: FloatArray,
-    terminal: npt.NDArray[np.bool_],
-    params: ModelParams,
-    progress: Progress | None = None,
-    unreachable: npt.NDArray[np.bool_] | None = None,
-    v0: FloatArray | None = None,
-) -> ValueResult:
-    """``shared.core.mdp.value_iteration`` with a compiled, sparse-slip Bellman sweep.
-
-    Args:
-        v0: Optional ``(G, S)`` starting values (a warm start; default zeros).
-    """
-    v = np.zeros_like(r) if v0 is None else np.array(v0, dtype=np.float64)
-    v[terminal] = 0.0
-    held = terminal.copy()
-    if unreachable is not None:
-        v[unreachable] = r[unreachable] / (1.0 - params.gamma)
-        held |= unreachable
+    gamma: float,
+) -> tuple[FloatArray, float]:
+    """``shared.core.mdp.bellman_sweep``, compiled, with the slip matrix as at most three
+    gathers per action."""
     idx = np.zeros((7, 3), dtype=np.int64)
     weight = np.zeros((7, 3))
     for a in range(7):
@@ -126,22 +117,12 @@ def value_iteration(
         idx[a, : cols.size] = cols
         weight[a, : cols.size] = slip[a, cols]
     v_out = np.empty_like(v)
-    first = None
-    for it in range(1, params.max_iterations + 1):
-        residual = float(
-            kernels.bellman_sweep(r, v, held, next_state, idx, weight, params.gamma, v_out)
-        )
-        v, v_out = v_out, v
-        if progress is not None and residual > 0:
-            first = residual if first is None else first
-            done = math.log(first / residual) / max(math.log(first / params.eta), 1e-12)
-            progress("value iteration", min(1.0, max(0.0, done)))
-        if residual < params.eta:
-            return ValueResult(v=v, iterations=it, residual=residual)
-    raise ValueError(
-        f"value iteration did not converge in {params.max_iterations} sweeps "
-        f"(residual {residual:.3g} >= eta {params.eta})"
-    )
+    residual = kernels.bellman_sweep(r, v, held, next_state, idx, weight, gamma, v_out)
+    return v_out, float(residual)
+
+
+value_iteration = partial(core_value_iteration, sweep=compiled_sweep)
+"""``shared.core.mdp.value_iteration`` driving :func:`compiled_sweep`."""
 
 
 def build_policy_fast(

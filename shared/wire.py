@@ -1,0 +1,270 @@
+"""Wire messages: frozen, versioned pydantic models, JSON on the wire (see ``docs/contract.md``).
+
+Every model carries ``schema_version``, names its units in its field names, ignores fields it
+does not know (newer senders may add fields; fields are never repurposed) and refuses
+non-finite numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any, Literal, TypeVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from shared.core.intent import Belief, Estimate, IntentModel, Track
+from shared.core.motion import MotionState, Pose
+from shared.estimate_record import estimate_record
+
+SCHEMA_VERSION = 1
+_CONFIG = ConfigDict(extra="ignore", frozen=True, allow_inf_nan=False)
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class WireError(ValueError):
+    """A payload that could not be decoded.
+
+    Attributes:
+        code: ``malformed_json``, ``invalid_value`` (a non-finite number) or ``invalid_payload``.
+        message: What was wrong, with the field names.
+    """
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+class PoseSample(BaseModel):
+    """One pose of one worker, in the layout's metric frame.
+
+    ``heading_rad`` is counter-clockwise from +x; ``None`` means "take it from the motion".
+    ``layout_id``, when given, must be the active layout.
+    """
+
+    model_config = _CONFIG
+    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
+    t_s: float
+    x_m: float
+    y_m: float
+    heading_rad: float | None = None
+    layout_id: str | None = None
+
+    def to_pose(self) -> Pose:
+        """The core's pose record."""
+        return Pose(self.t_s, self.x_m, self.y_m, self.heading_rad)
+
+
+class MotionStateWire(BaseModel):
+    """The fields of ``shared.core.motion.MotionState``."""
+
+    model_config = _CONFIG
+    cell: tuple[int, int] | None = None
+    heading: int | None = None
+    since_t_s: float = 0.0
+    last_t_s: float | None = None
+    last_x_m: float = 0.0
+    last_y_m: float = 0.0
+    ref_x_m: float = 0.0
+    ref_y_m: float = 0.0
+
+
+class TrackState(BaseModel):
+    """A worker's resumable state after a step: HMM belief and motion state."""
+
+    model_config = _CONFIG
+    delta: list[float]
+    recent: list[list[float]]
+    step: int = Field(ge=0)
+    motion: MotionStateWire
+
+
+class IntentEstimate(BaseModel):
+    """One HMM step of one worker: every field of ``aislesight replay``'s record, plus identity,
+    a per-worker sequence number and the resumable state."""
+
+    model_config = _CONFIG
+    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
+    worker_id: str
+    layout_id: str
+    seq: int = Field(ge=1)
+    step: int = Field(ge=1)
+    t_s: float
+    detected_t_s: float
+    cell: tuple[int, int]
+    heading: int
+    next_cell: tuple[int, int]
+    next_heading: int
+    action: str
+    observation: dict[str, float]
+    consistent: dict[str, bool]
+    probabilities: dict[str, float]
+    most_likely: str
+    phi: float
+    track: TrackState
+
+
+class Rejection(BaseModel):
+    """An input that was not used, and why (``code`` is machine-readable)."""
+
+    model_config = _CONFIG
+    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
+    worker_id: str
+    t_s: float | None = None
+    code: str
+    message: str
+    key: str
+
+
+class ActiveLayout(BaseModel):
+    """The active layout id (payload of ``layouts/active``)."""
+
+    model_config = _CONFIG
+    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
+    layout_id: str
+
+
+class PolicyStatus(BaseModel):
+    """Build status of one layout's tables (payload of ``policy/{layout_id}/status``).
+
+    ``progress`` is the fraction of the current ``phase`` done, in ``[0, 1]``.
+    """
+
+    model_config = _CONFIG
+    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
+    layout_id: str
+    state: Literal["building", "ready", "failed"]
+    phase: str = ""
+    progress: float = Field(default=0.0, ge=0.0, le=1.0)
+    key: str | None = None
+    cached: bool | None = None
+    nbytes: int | None = None
+    build_s: float | None = None
+    message: str = ""
+
+
+class ErrorReply(BaseModel):
+    """Payload of an error reply to a query (``code``: ``building``, ``unknown_layout``, ...)."""
+
+    model_config = _CONFIG
+    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
+    code: str
+    message: str
+
+
+class ServiceStats(BaseModel):
+    """Counters of one service instance (drops and rejections included)."""
+
+    model_config = _CONFIG
+    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
+    service: str
+    instance: str
+    counters: dict[str, int]
+
+
+def encode(message: BaseModel) -> bytes:
+    """JSON bytes of a wire model (floats written so that they read back exactly)."""
+    return message.model_dump_json().encode()
+
+
+def decode(model: type[M], payload: bytes | str) -> M:
+    """Parse a wire model from JSON.
+
+    Raises:
+        WireError: ``malformed_json`` (not JSON or not an object), ``invalid_value`` (a
+            non-finite number) or ``invalid_payload`` (missing or mistyped fields).
+    """
+    try:
+        raw: Any = json.loads(payload)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise WireError("malformed_json", f"payload is not valid JSON: {exc}") from None
+    if not isinstance(raw, dict):
+        raise WireError(
+            "malformed_json", f"payload must be a JSON object, got {type(raw).__name__}"
+        )
+    try:
+        return model.model_validate(raw)
+    except ValidationError as exc:
+        errors = exc.errors()
+        code = (
+            "invalid_value"
+            if any(e["type"] == "finite_number" for e in errors)
+            else "invalid_payload"
+        )
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in errors
+        )
+        raise WireError(code, f"{model.__name__}: {problems}") from None
+
+
+def track_state(track: Track) -> TrackState:
+    """The wire form of a worker's track."""
+    m = track.motion
+    return TrackState(
+        delta=[float(v) for v in track.belief.delta],
+        recent=[[float(v) for v in o] for o in track.belief.recent],
+        step=track.belief.step,
+        motion=MotionStateWire(
+            cell=m.cell,
+            heading=m.heading,
+            since_t_s=m.since_t_s,
+            last_t_s=m.last_t_s,
+            last_x_m=m.last_x_m,
+            last_y_m=m.last_y_m,
+            ref_x_m=m.ref_x_m,
+            ref_y_m=m.ref_y_m,
+        ),
+    )
+
+
+def track_from_state(state: TrackState, n_goals: int) -> Track:
+    """Rebuild a core track from its wire form (to resume a worker elsewhere).
+
+    Raises:
+        ValueError: when the vectors do not fit ``n_goals`` or the scores do not sum to 1.
+    """
+    if len(state.delta) != n_goals + 2 or any(len(o) != n_goals for o in state.recent):
+        raise ValueError(f"track state does not fit {n_goals} goals")
+    if not math.isclose(sum(state.delta), 1.0, abs_tol=1e-6):
+        raise ValueError(f"track state scores sum to {sum(state.delta)}, not 1")
+    m = state.motion
+    motion = MotionState(
+        cell=m.cell,
+        heading=m.heading,
+        since_t_s=m.since_t_s,
+        last_t_s=m.last_t_s,
+        last_x_m=m.last_x_m,
+        last_y_m=m.last_y_m,
+        ref_x_m=m.ref_x_m,
+        ref_y_m=m.ref_y_m,
+    )
+    belief = Belief(
+        delta=np.array(state.delta, dtype=np.float64),
+        recent=tuple(np.array(o, dtype=np.float64) for o in state.recent),
+        step=state.step,
+    )
+    return Track(motion=motion, belief=belief)
+
+
+def intent_estimate(
+    model: IntentModel,
+    est: Estimate,
+    track: Track,
+    *,
+    worker_id: str,
+    layout_id: str,
+    seq: int,
+) -> IntentEstimate:
+    """The wire message of one step: ``replay``'s record plus identity, ``seq`` and the state
+    of ``track`` (the worker's track after this step)."""
+    record = estimate_record(model, est)
+    return IntentEstimate(
+        worker_id=worker_id,
+        layout_id=layout_id,
+        seq=seq,
+        track=track_state(track),
+        **record,
+    )

@@ -9,7 +9,7 @@ ratios measured in the same run: against the straightforward reference implement
 paper map, and the value-iteration sweep against pymdptoolbox's ``ValueIteration`` on the
 identical MDP; then the fitted growth exponents of the cold build in free cells and in goals.
 
-Maps come from ``$AISLESIGHT_DATA_DIR/maps/movingai`` (default ``../shared/data`` next to the
+Maps come from ``$AISLESIGHT_DATA_DIR/maps/movingai`` (default: a ``shared/data`` folder next to the
 repository); where they are absent, the generated Moving-AI-like warehouse stands in and the
 other maps are skipped with a note. JIT compilation happens once per process before timing.
 """

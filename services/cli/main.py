@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from services.cli import evaluate_cmd, layout_cmd, policy_cmd, replay
+from services.cli import evaluate_cmd, layout_cmd, policy_cmd, replay, simulate_cmd, up_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,6 +20,8 @@ def build_parser() -> argparse.ArgumentParser:
     layout_cmd.add_parser(sub)
     policy_cmd.add_parser(sub)
     evaluate_cmd.add_parser(sub)
+    up_cmd.add_parser(sub)
+    simulate_cmd.add_parser(sub)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""The policy cache service: registers layouts, builds and serves their tables over zenoh."""

@@ -1,0 +1,387 @@
+"""The policy cache: layouts in, tables out.
+
+* ``put layouts/{id}`` (a layout document) registers or replaces a layout and queues its build;
+  ``put layouts/active`` (``ActiveLayout``) activates a registered one.
+* Builds run on a separate thread (``build_policy_fast`` through ``PolicyCache``: stored on
+  disk, served from disk after a restart) and publish ``policy/{id}/status``.
+* ``get policy/{id}`` answers the policy file's bytes, or an error reply (``ErrorReply``:
+  ``building``, ``failed``, ``unknown_layout``, ``bad_key``); ``get layouts/{id}`` the
+  document, ``get layouts/active`` the active id, ``get policy/{id}/status`` the last status.
+
+All zenoh input arrives through FIFO channels drained by the serving thread; nothing blocks in
+a zenoh callback, and one bad message is logged, counted and answered, never fatal.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Sequence
+from typing import Any
+
+import zenoh
+
+from services.policy_cache.registry import Ready, Registered, Registry, parse_registration
+from services.policy_cache.settings import Settings, load_settings, open_session
+from shared.keys import ACTIVE
+from shared.layout_file import LayoutFileError, parse_layout_json
+from shared.policy_store import PolicyCache
+from shared.wire import (
+    ActiveLayout,
+    ErrorReply,
+    PolicyStatus,
+    ServiceStats,
+    WireError,
+    decode,
+    encode,
+)
+
+log = logging.getLogger("aislesight.policy_cache")
+SERVICE = "policy-cache"
+JSON = "application/json"
+IDLE_WAIT_S = 0.005
+PARENT_CHECK_S = 0.5
+
+
+class PolicyCacheService:
+    """The serving loop and the build thread of one policy cache instance."""
+
+    def __init__(self, session: zenoh.Session, settings: Settings) -> None:
+        self.session = session
+        self.settings = settings
+        self.keys = settings.keys
+        self.registry = Registry(settings.cache_dir)
+        self.cache = PolicyCache(settings.cache_dir)
+        self.counters: Counter[str] = Counter()
+        self._status: dict[str, PolicyStatus] = {}
+        self._status_lock = threading.Lock()
+        self._builds: queue.Queue[str] = queue.Queue()
+
+    # --- status -------------------------------------------------------------------------
+    def publish_status(self, status: PolicyStatus) -> None:
+        """Remember and publish a layout's build status."""
+        with self._status_lock:
+            self._status[status.layout_id] = status
+        self.session.put(self.keys.policy_status(status.layout_id), encode(status), encoding=JSON)
+
+    def publish_stats(self) -> None:
+        """Publish the counters."""
+        stats = ServiceStats(
+            service=SERVICE, instance=self.settings.instance, counters=dict(self.counters)
+        )
+        self.session.put(
+            self.keys.service_stats(SERVICE, self.settings.instance), encode(stats), encoding=JSON
+        )
+
+    # --- registration -------------------------------------------------------------------
+    def register(self, reg: Registered) -> None:
+        """Register a layout and queue its build when needed."""
+        if self.registry.register(reg):
+            self.publish_status(
+                PolicyStatus(layout_id=reg.layout_id, state="building", key=reg.key)
+            )
+            self._builds.put(reg.layout_id)
+        self.counters["layouts_registered"] += 1
+        log.info("registered layout %s (key %s)", reg.layout_id, reg.key)
+
+    def activate(self, layout_id: str) -> None:
+        """Make a registered layout active and announce it on ``layouts/active``."""
+        if self.registry.active == layout_id:
+            return
+        self.registry.set_active(layout_id)
+        self.session.put(
+            self.keys.layouts_active(), encode(ActiveLayout(layout_id=layout_id)), encoding=JSON
+        )
+        log.info("active layout is now %s", layout_id)
+
+    def on_layout_sample(self, sample: zenoh.Sample) -> None:
+        """A put on ``layouts/*``: a registration or an activation."""
+        key = str(sample.key_expr)
+        layout_id = self.keys.layout_of(key)
+        if sample.kind != zenoh.SampleKind.PUT or layout_id is None:
+            self._reject(key, "ignored", "not a put on layouts/{layout_id}")
+            return
+        payload = sample.payload.to_bytes()
+        if layout_id == ACTIVE:
+            self._on_activation(key, payload)
+            return
+        try:
+            reg = parse_registration(layout_id, payload.decode("utf-8"))
+        except (LayoutFileError, ValueError) as exc:
+            self._reject(key, "invalid_layout", str(exc))
+            self.publish_status(PolicyStatus(layout_id=layout_id, state="failed", message=str(exc)))
+            return
+        self.register(reg)
+
+    def _on_activation(self, key: str, payload: bytes) -> None:
+        try:
+            wanted = decode(ActiveLayout, payload).layout_id
+        except WireError as exc:
+            self._reject(key, exc.code, exc.message)
+            return
+        if self.registry.get(wanted) is None:
+            self._reject(key, "unknown_layout", f"layout {wanted!r} is not registered")
+            if self.registry.active is not None:  # tell followers what is still active
+                self.session.put(
+                    key, encode(ActiveLayout(layout_id=self.registry.active)), encoding=JSON
+                )
+            return
+        self.activate(wanted)
+
+    def _reject(self, key: str, code: str, message: str) -> None:
+        self.counters[f"rejected_{code}"] += 1
+        log.warning("rejected %s: %s: %s", key, code, message)
+
+    # --- queries ------------------------------------------------------------------------
+    def on_query(self, query: zenoh.Query) -> None:
+        """Answer a get on ``layouts/*``, ``policy/*`` or ``policy/*/status``."""
+        with query:
+            key = str(query.key_expr)
+            self.counters["queries"] += 1
+            layout_id = self.keys.layout_of(key)
+            if layout_id is not None:
+                self._answer_layout(query, key, layout_id)
+                return
+            status_of = self.keys.policy_status_of(key)
+            if status_of is not None:
+                with self._status_lock:
+                    status = self._status.get(status_of)
+                if status is None:
+                    self._error(query, "unknown_layout", f"no status for layout {status_of!r}")
+                else:
+                    query.reply(key, encode(status), encoding=JSON)
+                return
+            policy_of = self.keys.policy_of(key)
+            if policy_of is None:
+                self._error(query, "bad_key", f"query a concrete key, not {key!r}")
+                return
+            self._answer_policy(query, key, policy_of)
+
+    def _answer_layout(self, query: zenoh.Query, key: str, layout_id: str) -> None:
+        if layout_id == ACTIVE:
+            if self.registry.active is None:
+                self._error(query, "unknown_layout", "no layout is active")
+            else:
+                body = encode(ActiveLayout(layout_id=self.registry.active))
+                query.reply(key, body, encoding=JSON)
+            return
+        reg = self.registry.get(layout_id)
+        if reg is None:
+            self._error(query, "unknown_layout", f"layout {layout_id!r} is not registered")
+        else:
+            query.reply(key, reg.text.encode(), encoding=JSON)
+
+    def _answer_policy(self, query: zenoh.Query, key: str, layout_id: str) -> None:
+        ready = self.registry.ready(layout_id)
+        if ready is not None:
+            query.reply(key, ready.data, encoding="application/octet-stream")
+            self.counters["policies_served"] += 1
+            return
+        if self.registry.get(layout_id) is None:
+            self._error(query, "unknown_layout", f"layout {layout_id!r} is not registered")
+            return
+        failed = self.registry.failure(layout_id)
+        if failed is not None:
+            self._error(query, "failed", f"building layout {layout_id!r} failed: {failed[1]}")
+        else:
+            self._error(query, "building", f"tables of layout {layout_id!r} are being built")
+
+    def _error(self, query: zenoh.Query, code: str, message: str) -> None:
+        self.counters[f"error_replies_{code}"] += 1
+        query.reply_err(encode(ErrorReply(code=code, message=message)), encoding=JSON)
+
+    # --- building -----------------------------------------------------------------------
+    def build_loop(self, stop: threading.Event) -> None:
+        """The build thread: one queued layout at a time, never on the serving thread."""
+        while not stop.is_set():
+            try:
+                layout_id = self._builds.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            reg = self.registry.get(layout_id)
+            if reg is None or self.registry.ready(layout_id) is not None:
+                continue
+            try:
+                self._build(reg)
+            except Exception as exc:  # a failed build must not stop the thread
+                log.exception("building layout %s failed", layout_id)
+                self.counters["builds_failed"] += 1
+                self.registry.set_failed(layout_id, reg.key, str(exc))
+                self.publish_status(
+                    PolicyStatus(layout_id=layout_id, state="failed", key=reg.key, message=str(exc))
+                )
+
+    def _build(self, reg: Registered) -> None:
+        from shared.fast.build import build_policy_fast  # numba: imported where it is used
+
+        last: list[tuple[str, float]] = [("", -1.0)]
+
+        def progress(phase: str, fraction: float) -> None:
+            prev_phase, prev = last[0]
+            if phase != prev_phase or fraction >= min(1.0, prev + 0.05):
+                last[0] = (phase, fraction)
+                self.publish_status(
+                    PolicyStatus(
+                        layout_id=reg.layout_id,
+                        state="building",
+                        phase=phase,
+                        progress=min(1.0, max(0.0, fraction)),
+                        key=reg.key,
+                    )
+                )
+
+        start = time.perf_counter()
+        result = self.cache.get_or_build(
+            reg.loaded.layout,
+            reg.loaded.model,
+            lambda lay, params: build_policy_fast(lay, params, progress=progress),
+        )
+        seconds = time.perf_counter() - start
+        if result.rebuilt_reason:
+            log.warning("rebuilt %s: %s", reg.layout_id, result.rebuilt_reason)
+        data = result.path.read_bytes()
+        self.registry.set_ready(reg.layout_id, Ready(result.key, data, result.cached, seconds))
+        self.counters["builds_done" if not result.cached else "loaded_from_disk"] += 1
+        log.info(
+            "tables of %s ready (%s, %d bytes, %.3f s)",
+            reg.layout_id,
+            "loaded from disk" if result.cached else "built",
+            len(data),
+            seconds,
+        )
+        self.publish_status(
+            PolicyStatus(
+                layout_id=reg.layout_id,
+                state="ready",
+                phase="done",
+                progress=1.0,
+                key=result.key,
+                cached=result.cached,
+                nbytes=len(data),
+                build_s=seconds,
+            )
+        )
+
+    # --- start-up and loop --------------------------------------------------------------
+    def preload(self) -> None:
+        """Re-register saved layouts, then register (and activate the last of) the flags'."""
+        for layout_id in self.registry.load_from_disk():
+            reg = self.registry.get(layout_id)
+            assert reg is not None
+            self.publish_status(PolicyStatus(layout_id=layout_id, state="building", key=reg.key))
+            self._builds.put(layout_id)
+        saved_active = self.registry.active
+        self.registry.active = None
+        last = None
+        for path in self.settings.layout_files:
+            text = path.read_text(encoding="utf-8")
+            reg = parse_registration(parse_layout_name(text, str(path)), text)
+            self.register(reg)
+            last = reg.layout_id
+        wanted = last or saved_active
+        if wanted is not None:
+            self.activate(wanted)
+
+    def run(self, stop: threading.Event) -> None:
+        """Serve until ``stop`` is set."""
+        keys, s = self.keys, self.session
+        layouts_sub = s.declare_subscriber(keys.all_layouts(), zenoh.handlers.FifoChannel(256))
+        q_layouts = s.declare_queryable(keys.all_layouts(), zenoh.handlers.FifoChannel(256))
+        q_policy = s.declare_queryable(keys.all_policies(), zenoh.handlers.FifoChannel(256))
+        q_status = s.declare_queryable(keys.all_policy_status(), zenoh.handlers.FifoChannel(256))
+        builder = threading.Thread(target=self.build_loop, args=(stop,), name="build", daemon=True)
+        builder.start()
+        self.preload()
+        token = s.liveliness().declare_token(keys.service(SERVICE, self.settings.instance))
+        sources: list[tuple[Any, Any]] = [
+            (layouts_sub, self.on_layout_sample),
+            (q_layouts, self.on_query),
+            (q_policy, self.on_query),
+            (q_status, self.on_query),
+        ]
+        next_stats = next_check = time.monotonic()
+        try:
+            while not stop.is_set():
+                busy = False
+                for source, handle in sources:
+                    item = source.try_recv()
+                    if item is None:
+                        continue
+                    busy = True
+                    try:
+                        handle(item)
+                    except Exception:  # one bad message never ends the loop
+                        self.counters["internal_errors"] += 1
+                        log.exception("failed to handle a message")
+                now = time.monotonic()
+                if now >= next_stats:
+                    next_stats = now + self.settings.stats_period_s
+                    self.publish_stats()
+                if now >= next_check:
+                    next_check = now + PARENT_CHECK_S
+                    if parent_gone(self.settings.parent_pid):
+                        log.info("parent process is gone; stopping")
+                        stop.set()
+                if not busy:
+                    stop.wait(IDLE_WAIT_S)
+        finally:
+            stop.set()
+            builder.join(timeout=30)
+            self.publish_stats()
+            token.undeclare()  # type: ignore[no-untyped-call]
+            for entity in (layouts_sub, q_layouts, q_policy, q_status):
+                entity.undeclare()  # type: ignore[no-untyped-call]
+            log.info("stopped; counters %s", dict(self.counters))
+
+
+def parse_layout_name(text: str, source: str) -> str:
+    """The ``name`` of a layout document, used as its id when registered from a file."""
+    return parse_layout_json(text, source).layout.name
+
+
+def parent_gone(parent_pid: int | None) -> bool:
+    """True when a parent to follow was given and this process no longer has it."""
+    return parent_pid is not None and os.getppid() != parent_pid
+
+
+def install_signal_handlers(stop: threading.Event) -> None:
+    """SIGINT and SIGTERM set ``stop`` (the loop then closes everything)."""
+
+    def handler(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Composition root: settings, logging, session, service, loop, close."""
+    settings = load_settings(argv, os.environ)
+    logging.basicConfig(
+        level=os.environ.get("AISLESIGHT_LOG_LEVEL", "INFO"),
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )
+    for path in settings.layout_files:
+        try:
+            text = path.read_text(encoding="utf-8")
+            parse_registration(parse_layout_name(text, str(path)), text)
+        except (OSError, ValueError) as exc:
+            print(f"policy_cache: {exc}", file=sys.stderr)
+            return 2
+    stop = threading.Event()
+    install_signal_handlers(stop)
+    session = open_session(settings.connect, stop)
+    if session is None:
+        return 0
+    try:
+        PolicyCacheService(session, settings).run(stop)
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+    return 0

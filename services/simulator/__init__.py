@@ -1,0 +1,1 @@
+"""A simulated fleet of workers publishing ``PoseSample``s (for demos and tests)."""

@@ -1,0 +1,190 @@
+"""``aislesight simulate``: a fleet of simulated workers publishing ``PoseSample``s.
+
+Each worker walks from goal to goal of the layout along a shortest 4-connected path at
+``--speed-mps``, pauses briefly at each goal, and publishes its noisy position (Gaussian,
+``--noise-m``) and direction of travel at ``--rate-hz`` on ``workers/{worker_id}/pose``;
+``t_s`` is wall-clock time (seconds since the epoch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from services.simulator.walk import spawn_walkers
+from shared.core.layout import Layout
+from shared.keys import KeySpace, check_id, root_for
+from shared.layout_file import LayoutFileError, load_layout
+from shared.wire import PoseSample, encode
+
+log = logging.getLogger("aislesight.simulator")
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+DEFAULT_LAYOUT = Path(__file__).resolve().parents[2] / "examples" / "paper" / "layout.json"
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything the simulator needs."""
+
+    connect: tuple[str, ...]
+    keys: KeySpace
+    layout_file: Path
+    workers: int = 3
+    rate_hz: float = 10.0
+    speed_mps: float = 1.0
+    noise_m: float = 0.05
+    seed: int = 0
+    prefix: str = "sim"
+    duration_s: float | None = None
+    parent_pid: int | None = None
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The simulator's flags (shared by ``python -m services.simulator`` and the CLI)."""
+    p.add_argument("--workers", type=int, default=3, help="number of simulated workers")
+    p.add_argument("--layout", type=Path, default=DEFAULT_LAYOUT, help="layout JSON file")
+    p.add_argument("--rate-hz", type=float, default=10.0, help="poses per second per worker")
+    p.add_argument("--speed-mps", type=float, default=1.0, help="walking speed")
+    p.add_argument("--noise-m", type=float, default=0.05, help="position noise (std dev)")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--prefix", default="sim", help="worker ids are <prefix>-1, <prefix>-2, ...")
+    p.add_argument("--duration-s", type=float, help="stop after this long (default: never)")
+    p.add_argument(
+        "--zenoh-connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"router endpoint, repeatable (env AISLESIGHT_ZENOH_CONNECT; default "
+        f"{DEFAULT_CONNECT})",
+    )
+    p.add_argument("--site", help="site name: keys live under site/<name>/aislesight")
+    p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
+
+
+def settings_from_args(args: argparse.Namespace, env: Mapping[str, str]) -> Settings:
+    """Settings from parsed flags, falling back to the environment."""
+    if args.workers < 1 or not args.rate_hz > 0 or not args.speed_mps > 0 or args.noise_m < 0:
+        raise ValueError("need --workers >= 1, --rate-hz > 0, --speed-mps > 0, --noise-m >= 0")
+    check_id(f"{args.prefix}-1", "worker id prefix")
+    connect = args.zenoh_connect or [
+        e for e in env.get("AISLESIGHT_ZENOH_CONNECT", DEFAULT_CONNECT).split(",") if e
+    ]
+    return Settings(
+        connect=tuple(connect),
+        keys=KeySpace(root_for(args.site or env.get("AISLESIGHT_SITE") or None)),
+        layout_file=args.layout,
+        workers=args.workers,
+        rate_hz=args.rate_hz,
+        speed_mps=args.speed_mps,
+        noise_m=args.noise_m,
+        seed=args.seed,
+        prefix=args.prefix,
+        duration_s=args.duration_s,
+        parent_pid=args.parent_pid,
+    )
+
+
+def client_config(connect: Sequence[str]) -> zenoh.Config:
+    """A client session's config: explicit endpoints, multicast scouting off, wait for the
+    router at most one second."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("client"))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/timeout_ms", "1000")
+    return conf
+
+
+def open_session(connect: Sequence[str], stop: threading.Event) -> zenoh.Session | None:
+    """A client session, retried every second until a router answers; ``None`` if ``stop`` is
+    set first (so a signal during start-up is honoured)."""
+    logged = False
+    while not stop.is_set():
+        try:
+            return zenoh.open(client_config(connect))
+        except zenoh.ZError as exc:
+            if not logged:
+                logging.getLogger("aislesight").info("waiting for a router: %s", exc)
+                logged = True
+            stop.wait(0.1)
+    return None
+
+
+def simulate(
+    session: zenoh.Session, settings: Settings, layout: Layout, stop: threading.Event
+) -> int:
+    """Publish until ``stop`` (or the duration); returns the number of poses published."""
+    walkers = spawn_walkers(layout, settings.workers, settings.seed, settings.prefix)
+    publishers = {
+        w.worker_id: session.declare_publisher(settings.keys.worker_pose(w.worker_id))
+        for w in walkers
+    }
+    period = 1.0 / settings.rate_hz
+    start, wall_start = time.monotonic(), time.time()
+    tick, sent = start, 0
+    try:
+        while not stop.is_set():
+            now_s = wall_start + (time.monotonic() - start)  # wall-clock based, never backwards
+            for w in walkers:
+                x, y, heading = w.advance(layout, period, settings.speed_mps, settings.noise_m)
+                sample = PoseSample(t_s=now_s, x_m=x, y_m=y, heading_rad=heading, layout_id=None)
+                publishers[w.worker_id].put(encode(sample), encoding="application/json")
+                sent += 1
+            if settings.duration_s is not None and time.monotonic() - start >= settings.duration_s:
+                break
+            if settings.parent_pid is not None and os.getppid() != settings.parent_pid:
+                break
+            tick += period
+            stop.wait(max(0.0, tick - time.monotonic()))  # pacing, not synchronisation
+    finally:
+        for pub in publishers.values():
+            pub.undeclare()  # type: ignore[no-untyped-call]
+    return sent
+
+
+def run(settings: Settings) -> int:
+    """Open the session, simulate, close; SIGINT/SIGTERM stop it."""
+    try:
+        layout = load_layout(settings.layout_file).layout
+    except LayoutFileError as exc:
+        print(f"aislesight simulate: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    session = open_session(settings.connect, stop)
+    if session is None:
+        return 0
+    try:
+        sent = simulate(session, settings, layout, stop)
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+    log.info("published %d poses", sent)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Composition root of ``python -m services.simulator``."""
+    p = argparse.ArgumentParser(prog="python -m services.simulator", description=__doc__)
+    add_arguments(p)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=os.environ.get("AISLESIGHT_LOG_LEVEL", "INFO"), stream=sys.stderr)
+    try:
+        settings = settings_from_args(args, os.environ)
+    except ValueError as exc:
+        p.error(str(exc))
+    return run(settings)

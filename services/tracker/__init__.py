@@ -1,0 +1,1 @@
+"""The tracker service: poses in, one intent estimate per HMM step out."""

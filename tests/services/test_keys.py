@@ -1,0 +1,75 @@
+import pytest
+
+from shared.keys import DEFAULT_ROOT, KeySpace, check_id, root_for, valid_id
+
+K = KeySpace()
+
+
+def test_every_key_under_the_default_root() -> None:
+    assert K.root == DEFAULT_ROOT == "aislesight"
+    assert K.worker_pose("w1") == "aislesight/workers/w1/pose"
+    assert K.worker_intent("w1") == "aislesight/workers/w1/intent"
+    assert K.worker_rejected("w1") == "aislesight/workers/w1/rejected"
+    assert K.all_poses() == "aislesight/workers/*/pose"
+    assert K.all_intents() == "aislesight/workers/*/intent"
+    assert K.all_rejected() == "aislesight/workers/*/rejected"
+    assert K.layout("aisle-3") == "aislesight/layouts/aisle-3"
+    assert K.layouts_active() == "aislesight/layouts/active"
+    assert K.all_layouts() == "aislesight/layouts/*"
+    assert K.policy("aisle-3") == "aislesight/policy/aisle-3"
+    assert K.policy_status("aisle-3") == "aislesight/policy/aisle-3/status"
+    assert K.all_policies() == "aislesight/policy/*"
+    assert K.all_policy_status() == "aislesight/policy/*/status"
+    assert K.service("tracker", "host-12") == "aislesight/services/tracker/host-12"
+    assert K.service_stats("tracker", "host-12") == "aislesight/services/tracker/host-12/stats"
+    assert K.all_services() == "aislesight/services/*/*"
+    assert K.all_services("tracker") == "aislesight/services/tracker/*"
+
+
+def test_site_prefix() -> None:
+    site = KeySpace(root_for("dc-3"))
+    assert site.root == "site/dc-3/aislesight"
+    assert site.worker_pose("w1") == "site/dc-3/aislesight/workers/w1/pose"
+    assert site.worker_of("site/dc-3/aislesight/workers/w1/pose", "pose") == "w1"
+    assert site.worker_of("aislesight/workers/w1/pose", "pose") is None
+    assert root_for(None) == "aislesight"
+    with pytest.raises(ValueError, match="site"):
+        root_for("a/b")
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "*", "**", "w$1", "a?b", "a#b", "x" * 129, "a b"])
+def test_ids_that_are_not_one_chunk_are_refused(bad: str) -> None:
+    assert not valid_id(bad)
+    with pytest.raises(ValueError, match="worker id"):
+        K.worker_pose(bad)
+    with pytest.raises(ValueError):
+        K.policy(bad)
+
+
+def test_active_is_reserved_and_good_ids_pass() -> None:
+    with pytest.raises(ValueError, match="reserved"):
+        K.layout("active")
+    for good in ("w1", "paper-20x20", "G_1.a:b@c+d=e~f", "x" * 128):
+        assert check_id(good) == good
+
+
+def test_parsing_is_the_inverse_of_building() -> None:
+    for w in ("w1", "sim-7", "a.b"):
+        assert K.worker_of(K.worker_pose(w), "pose") == w
+        assert K.worker_of(K.worker_intent(w), "intent") == w
+        assert K.worker_of(K.worker_pose(w), "intent") is None
+    assert K.layout_of(K.layout("aisle-3")) == "aisle-3"
+    assert K.layout_of(K.layouts_active()) == "active"
+    assert K.policy_of(K.policy("aisle-3")) == "aisle-3"
+    assert K.policy_of(K.policy_status("aisle-3")) is None
+    assert K.policy_status_of(K.policy_status("aisle-3")) == "aisle-3"
+    assert K.policy_status_of(K.policy("aisle-3")) is None
+    assert K.worker_of("aislesight/workers/a/b/pose", "pose") is None
+    assert K.worker_of("aislesight/workers/*/pose", "pose") is None
+    assert K.layout_of("aislesight/layouts") is None
+
+
+def test_bad_roots_are_refused() -> None:
+    for bad in ("", "a//b", "a/*", "/a"):
+        with pytest.raises(ValueError, match="root"):
+            KeySpace(bad)

@@ -1,0 +1,145 @@
+import json
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from shared.core.intent import IntentModel, Track, advance, new_track
+from shared.core.motion import Pose
+from shared.core.params import ModelParams
+from shared.core.policy import build_policy
+from shared.estimate_record import estimate_record
+from shared.wire import (
+    ActiveLayout,
+    ErrorReply,
+    IntentEstimate,
+    PolicyStatus,
+    PoseSample,
+    Rejection,
+    WireError,
+    decode,
+    encode,
+    intent_estimate,
+    track_from_state,
+    track_state,
+)
+from tests.helpers import layout_from_rows
+
+LAY = layout_from_rows(["......", ".##...", "......"], {"a": (5, 2), "b": (0, 0)})
+WALK = [Pose(0.0, 0.5, 2.5, 0.0), Pose(1.0, 2.5, 2.5, 0.0), Pose(2.0, 3.5, 2.5, 0.0)]
+MORE = [Pose(3.0, 4.5, 2.5, 0.0), Pose(4.0, 4.5, 1.5, -math.pi / 2), Pose(6.0, 4.5, 1.5, None)]
+
+
+@pytest.fixture(scope="module")
+def model() -> IntentModel:
+    return IntentModel(LAY, build_policy(LAY, ModelParams()))
+
+
+def test_pose_round_trip_and_defaults() -> None:
+    p = PoseSample(t_s=1.5, x_m=2.0, y_m=-3.25, heading_rad=0.5, layout_id="aisle-3")
+    assert decode(PoseSample, encode(p)) == p
+    q = decode(PoseSample, b'{"t_s": 1, "x_m": 2, "y_m": 3}')
+    assert (q.schema_version, q.heading_rad, q.layout_id) == (1, None, None)
+    assert q.to_pose() == Pose(1.0, 2.0, 3.0, None)
+
+
+def test_pose_ignores_unknown_fields() -> None:
+    q = decode(PoseSample, b'{"t_s": 1, "x_m": 2, "y_m": 3, "future_field": [1, 2]}')
+    assert q.x_m == 2.0 and not hasattr(q, "future_field")
+
+
+@pytest.mark.parametrize(
+    ("payload", "code", "text"),
+    [
+        (b"{not json", "malformed_json", "not valid JSON"),
+        (b"\xff\xfe", "malformed_json", "not valid JSON"),
+        (b"[1, 2]", "malformed_json", "JSON object"),
+        (b'{"t_s": NaN, "x_m": 1, "y_m": 1}', "invalid_value", "t_s"),
+        (b'{"t_s": 1, "x_m": Infinity, "y_m": 1}', "invalid_value", "x_m"),
+        (b'{"t_s": 1, "x_m": 1, "y_m": 1, "heading_rad": -Infinity}', "invalid_value", "heading"),
+        (b'{"t_s": 1, "x_m": 1}', "invalid_payload", "y_m"),
+        (b'{"t_s": "soon", "x_m": 1, "y_m": 1}', "invalid_payload", "t_s"),
+        (b'{"schema_version": 0, "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema"),
+    ],
+)
+def test_bad_poses_are_refused_with_a_reason(payload: bytes, code: str, text: str) -> None:
+    with pytest.raises(WireError) as info:
+        decode(PoseSample, payload)
+    assert info.value.code == code
+    assert text in info.value.message
+
+
+def test_models_are_frozen() -> None:
+    p = PoseSample(t_s=1.0, x_m=2.0, y_m=3.0)
+    with pytest.raises(ValidationError):
+        p.x_m = 5.0  # type: ignore[misc]
+    with pytest.raises(ValidationError):
+        PoseSample(t_s=math.nan, x_m=0.0, y_m=0.0)
+
+
+def estimates_of(model: IntentModel, poses: list[Pose], track: Track) -> tuple[list, Track]:  # type: ignore[type-arg]
+    out = []
+    for pose in poses:
+        track, ests, rej = advance(model, track, pose)
+        assert rej is None
+        out += [(e, track) for e in ests]
+    return out, track
+
+
+def test_intent_carries_every_replay_field(model: IntentModel) -> None:
+    pairs, _ = estimates_of(model, WALK, new_track(model))
+    assert len(pairs) >= 3
+    for seq, (est, track) in enumerate(pairs, start=1):
+        msg = intent_estimate(model, est, track, worker_id="w1", layout_id="test", seq=seq)
+        wire = json.loads(encode(msg))
+        record = json.loads(json.dumps(estimate_record(model, est)))
+        assert {k: wire[k] for k in record} == record  # equal field for field, floats exactly
+        assert (wire["worker_id"], wire["layout_id"], wire["seq"]) == ("w1", "test", seq)
+        assert wire["schema_version"] == 1
+        assert decode(IntentEstimate, encode(msg)) == msg
+        assert set(wire["track"]) == {"delta", "recent", "step", "motion"}
+        assert set(wire["track"]["motion"]) == {
+            "cell", "heading", "since_t_s", "last_t_s", "last_x_m", "last_y_m", "ref_x_m",
+            "ref_y_m",
+        }  # fmt: skip
+
+
+def test_track_state_resumes_exactly(model: IntentModel) -> None:
+    _, track = estimates_of(model, WALK, new_track(model))
+    back = track_from_state(decode(type(track_state(track)), encode(track_state(track))), 2)
+    assert np.array_equal(back.belief.delta, track.belief.delta)
+    assert len(back.belief.recent) == len(track.belief.recent)
+    assert all(
+        np.array_equal(a, b) for a, b in zip(back.belief.recent, track.belief.recent, strict=True)
+    )
+    assert back.belief.step == track.belief.step and back.motion == track.motion
+    original, _ = estimates_of(model, MORE, track)
+    resumed, _ = estimates_of(model, MORE, back)
+    assert len(original) == len(resumed) > 0
+    for (a, _), (b, _) in zip(original, resumed, strict=True):
+        assert estimate_record(model, a) == estimate_record(model, b)
+
+
+def test_track_state_is_checked(model: IntentModel) -> None:
+    state = track_state(new_track(model))
+    with pytest.raises(ValueError, match="does not fit 3 goals"):
+        track_from_state(state, 3)
+    bad = state.model_copy(update={"delta": [0.5, 0.5, 0.5, 0.5]})
+    with pytest.raises(ValueError, match="sum to"):
+        track_from_state(bad, 2)
+
+
+def test_other_messages_round_trip() -> None:
+    messages = [
+        Rejection(worker_id="w1", t_s=None, code="malformed_json", message="x", key="k"),
+        ActiveLayout(layout_id="aisle-3"),
+        PolicyStatus(layout_id="aisle-3", state="building", phase="value iteration", progress=0.5),
+        ErrorReply(code="building", message="wait"),
+    ]
+    for m in messages:
+        assert decode(type(m), encode(m)) == m
+    with pytest.raises(WireError, match="state"):
+        decode(PolicyStatus, b'{"layout_id": "a", "state": "sleeping"}')
+    with pytest.raises(ValidationError):
+        PolicyStatus(layout_id="a", state="building", progress=1.5)

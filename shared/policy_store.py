@@ -161,6 +161,21 @@ def _decode(data: bytes, source: str) -> tuple[PolicyTables, dict[str, Any]]:
     return tables, header
 
 
+def as_stored(tables: PolicyTables, key: str, params: ModelParams) -> PolicyTables:
+    """The tables exactly as a policy file holds them (float32 where no decision changes), so
+    every consumer, file or not, computes with the same numbers."""
+    return loads_tables(
+        b"".join(bytes(p) for p in _with_digest(_encode(tables, key, params))), key, "<in memory>"
+    )
+
+
+def _with_digest(parts: list[bytes | memoryview]) -> list[bytes | memoryview]:
+    digest = hashlib.sha256()
+    for part in parts:
+        digest.update(part)
+    return [*parts, digest.digest()]
+
+
 def save_tables(path: str | Path, tables: PolicyTables, key: str, params: ModelParams) -> int:
     """Write atomically (temporary file, fsync, rename), streaming the arrays; returns the size
     in bytes."""
@@ -190,6 +205,22 @@ def save_tables(path: str | Path, tables: PolicyTables, key: str, params: ModelP
     return size + 32
 
 
+def loads_tables(
+    data: bytes, expect_key: str | None = None, source: str = "<policy>"
+) -> PolicyTables:
+    """Decode and verify policy-file bytes (checksum, format, and key when given)."""
+    tables, header = _decode(data, source)
+    if header.get("format_version") != FORMAT_VERSION:
+        raise PolicyStoreError(
+            f"{source}: format version {header.get('format_version')} is not {FORMAT_VERSION}"
+        )
+    if expect_key is not None and header.get("key") != expect_key:
+        raise PolicyStoreError(
+            f"{source}: holds tables for key {header.get('key')}, not {expect_key}"
+        )
+    return tables
+
+
 def load_tables(path: str | Path, expect_key: str | None = None) -> PolicyTables:
     """Read and verify a policy file (checksum, format, and key when given)."""
     p = Path(path)
@@ -197,14 +228,7 @@ def load_tables(path: str | Path, expect_key: str | None = None) -> PolicyTables
         data = p.read_bytes()
     except OSError as exc:
         raise PolicyStoreError(f"{p}: cannot read policy file: {exc.strerror or exc}") from None
-    tables, header = _decode(data, str(p))
-    if header.get("format_version") != FORMAT_VERSION:
-        raise PolicyStoreError(
-            f"{p}: format version {header.get('format_version')} is not {FORMAT_VERSION}"
-        )
-    if expect_key is not None and header.get("key") != expect_key:
-        raise PolicyStoreError(f"{p}: holds tables for key {header.get('key')}, not {expect_key}")
-    return tables
+    return loads_tables(data, expect_key, str(p))
 
 
 @dataclass(frozen=True)

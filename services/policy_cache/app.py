@@ -28,7 +28,8 @@ from typing import Any
 import zenoh
 
 from services.policy_cache.registry import Ready, Registered, Registry, parse_registration
-from services.policy_cache.settings import Settings, load_settings, open_session
+from services.policy_cache.settings import Settings, load_settings
+from services.session import open_session
 from shared.keys import ACTIVE
 from shared.layout_file import LayoutFileError, parse_layout_json
 from shared.policy_store import PolicyCache

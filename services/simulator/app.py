@@ -9,7 +9,6 @@ Each worker walks from goal to goal of the layout along a shortest 4-connected p
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import signal
@@ -22,6 +21,7 @@ from pathlib import Path
 
 import zenoh
 
+from services.session import open_session
 from services.simulator.walk import spawn_walkers
 from shared.core.layout import Layout
 from shared.keys import KeySpace, check_id, root_for
@@ -92,32 +92,6 @@ def settings_from_args(args: argparse.Namespace, env: Mapping[str, str]) -> Sett
         duration_s=args.duration_s,
         parent_pid=args.parent_pid,
     )
-
-
-def client_config(connect: Sequence[str]) -> zenoh.Config:
-    """A client session's config: explicit endpoints, multicast scouting off, wait for the
-    router at most one second."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("client"))
-    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/timeout_ms", "1000")
-    return conf
-
-
-def open_session(connect: Sequence[str], stop: threading.Event) -> zenoh.Session | None:
-    """A client session, retried every second until a router answers; ``None`` if ``stop`` is
-    set first (so a signal during start-up is honoured)."""
-    logged = False
-    while not stop.is_set():
-        try:
-            return zenoh.open(client_config(connect))
-        except zenoh.ZError as exc:
-            if not logged:
-                logging.getLogger("aislesight").info("waiting for a router: %s", exc)
-                logged = True
-            stop.wait(0.1)
-    return None
 
 
 def simulate(

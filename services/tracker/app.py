@@ -24,8 +24,9 @@ from typing import Any
 
 import zenoh
 
+from services.session import open_session
 from services.tracker.fetcher import ActiveFound, Fetched, Fetcher
-from services.tracker.settings import Settings, load_settings, open_session
+from services.tracker.settings import Settings, load_settings
 from shared.core.intent import IntentModel, Track, apply_step, new_track
 from shared.core.motion import ingest_pose
 from shared.wire import (

@@ -10,10 +10,8 @@ from __future__ import annotations
 
 import logging
 import queue
-import tempfile
 import threading
 from dataclasses import dataclass
-from pathlib import Path
 
 import zenoh
 
@@ -21,7 +19,7 @@ from shared.core.intent import IntentModel
 from shared.core.policy import PolicyTables
 from shared.keys import KeySpace
 from shared.layout_file import parse_layout_json
-from shared.policy_store import load_tables, policy_key
+from shared.policy_store import loads_tables, policy_key
 from shared.wire import ActiveLayout, ErrorReply, WireError, decode
 
 log = logging.getLogger("aislesight.tracker")
@@ -97,10 +95,7 @@ def fetch_model(
 
 def load_tables_checked(data: bytes, key: str) -> PolicyTables:
     """Tables from bytes, verified (checksum, format and ``key``)."""
-    with tempfile.TemporaryDirectory(prefix="aislesight-policy-") as folder:
-        path = Path(folder) / "fetched.aislpol"
-        path.write_bytes(data)
-        return load_tables(path, expect_key=key)
+    return loads_tables(data, expect_key=key, source="fetched policy")
 
 
 class Fetcher:

@@ -3,51 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
-import logging
-import os
-import socket
-import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-import zenoh
-
+from services.session import default_instance
 from shared.keys import KeySpace, check_id, root_for
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
-
-
-def default_instance() -> str:
-    """``<host>-<pid>`` with characters outside a key chunk replaced."""
-    host = "".join(c if c.isalnum() or c in "-_." else "-" for c in socket.gethostname())
-    return f"{host or 'host'}-{os.getpid()}"
-
-
-def client_config(connect: Sequence[str]) -> zenoh.Config:
-    """A client session's config: explicit endpoints, multicast scouting off, wait for the router
-    at most one second."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("client"))
-    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/timeout_ms", "1000")
-    return conf
-
-
-def open_session(connect: Sequence[str], stop: threading.Event) -> zenoh.Session | None:
-    """A client session, retried every second until a router answers; ``None`` if ``stop`` is
-    set first (so a signal during start-up is honoured)."""
-    logged = False
-    while not stop.is_set():
-        try:
-            return zenoh.open(client_config(connect))
-        except zenoh.ZError as exc:
-            if not logged:
-                logging.getLogger("aislesight").info("waiting for a router: %s", exc)
-                logged = True
-            stop.wait(0.1)
-    return None
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,6 @@ LAYOUT = ROOT / "examples" / "paper" / "layout.json"
 TRAJECTORY = ROOT / "examples" / "paper" / "trajectory.csv"
 LAYOUT_ID = "paper-20x20"
 K = KeySpace()
-FLOAT_TOL = 1e-5
 
 
 @dataclass
@@ -142,11 +141,10 @@ def intents_of(system: System, worker: str) -> list[dict[str, Any]]:
 
 
 def differences(got: Any, exp: Any, path: str = "") -> list[str]:
-    """Where ``got`` is not ``exp``: exact for everything but floats, which may differ by
-    ``FLOAT_TOL`` (the tracker's tables come from the policy file, stored as float32 where that
-    changes no decision; replay's are built in float64)."""
+    """Where ``got`` is not ``exp``, exactly (replay computes with the tables as the policy
+    cache stores and serves them)."""
     if isinstance(exp, float):
-        ok = isinstance(got, float) and abs(got - exp) <= FLOAT_TOL
+        ok = isinstance(got, float) and got == exp
         return [] if ok else [f"{path}: {got!r} != {exp!r}"]
     if isinstance(exp, dict):
         if not isinstance(got, dict) or list(got) != list(exp):

@@ -1,13 +1,15 @@
 # Two entry points do all set-up on a fresh machine:
-#   make run    - the main job (today: the paper's scenario, table + plot)
+#   make run    - the main job: the whole stack (embedded zenoh router, policy cache, tracker)
+#                 with a simulated demo fleet; Ctrl-C stops everything
 #   make test   - lint, types and the full test suite (what CI runs)
+# Also: make paper (replay the paper's scenario: table + plot), make bench.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 
-.PHONY: install run test lint types pytest bench clean
+.PHONY: install run paper test lint types pytest bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,6 +20,9 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: install
+	$(BIN)/aislesight up
+
+paper: install
 	mkdir -p $(OUT)
 	$(BIN)/aislesight replay --layout examples/paper/layout.json \
 		--trajectory examples/paper/trajectory.csv --format table --plot $(OUT)/paper-scenario.png

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import os
 import sys
 from typing import Any
 
+from services.process import configure_logging
 from services.simulator.app import add_arguments, run, settings_from_args
 
 
@@ -24,7 +24,7 @@ def add_parser(sub: Any) -> None:
 
 def run_simulate(args: argparse.Namespace) -> int:
     """Execute ``simulate``."""
-    logging.basicConfig(level=os.environ.get("AISLESIGHT_LOG_LEVEL", "INFO"), stream=sys.stderr)
+    configure_logging()
     try:
         settings = settings_from_args(args, os.environ)
     except ValueError as exc:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import logging
 import os
 import queue
-import signal
 import sys
 import threading
 import time
@@ -29,6 +28,7 @@ import zenoh
 
 from services.policy_cache.registry import Ready, Registered, Registry, parse_registration
 from services.policy_cache.settings import Settings, load_settings
+from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
 from shared.keys import ACTIVE
 from shared.layout_file import LayoutFileError, parse_layout_json
@@ -346,29 +346,10 @@ def parse_layout_name(text: str, source: str) -> str:
     return parse_layout_json(text, source).layout.name
 
 
-def parent_gone(parent_pid: int | None) -> bool:
-    """True when a parent to follow was given and this process no longer has it."""
-    return parent_pid is not None and os.getppid() != parent_pid
-
-
-def install_signal_handlers(stop: threading.Event) -> None:
-    """SIGINT and SIGTERM set ``stop`` (the loop then closes everything)."""
-
-    def handler(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Composition root: settings, logging, session, service, loop, close."""
     settings = load_settings(argv, os.environ)
-    logging.basicConfig(
-        level=os.environ.get("AISLESIGHT_LOG_LEVEL", "INFO"),
-        format="%(asctime)s %(name)s %(levelname)s %(message)s",
-        stream=sys.stderr,
-    )
+    configure_logging()
     for path in settings.layout_files:
         try:
             text = path.read_text(encoding="utf-8")
@@ -376,8 +357,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (OSError, ValueError) as exc:
             print(f"policy_cache: {exc}", file=sys.stderr)
             return 2
-    stop = threading.Event()
-    install_signal_handlers(stop)
+    stop = stop_on_signals()
     session = open_session(settings.connect, stop)
     if session is None:
         return 0

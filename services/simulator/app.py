@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import sys
 import threading
 import time
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import zenoh
 
+from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
 from services.simulator.walk import spawn_walkers
 from shared.core.layout import Layout
@@ -116,7 +116,7 @@ def simulate(
                 sent += 1
             if settings.duration_s is not None and time.monotonic() - start >= settings.duration_s:
                 break
-            if settings.parent_pid is not None and os.getppid() != settings.parent_pid:
+            if parent_gone(settings.parent_pid):
                 break
             tick += period
             stop.wait(max(0.0, tick - time.monotonic()))  # pacing, not synchronisation
@@ -133,13 +133,7 @@ def run(settings: Settings) -> int:
     except LayoutFileError as exc:
         print(f"aislesight simulate: {exc}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = stop_on_signals()
     session = open_session(settings.connect, stop)
     if session is None:
         return 0
@@ -156,7 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m services.simulator", description=__doc__)
     add_arguments(p)
     args = p.parse_args(argv)
-    logging.basicConfig(level=os.environ.get("AISLESIGHT_LOG_LEVEL", "INFO"), stream=sys.stderr)
+    configure_logging()
     try:
         settings = settings_from_args(args, os.environ)
     except ValueError as exc:

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
-import sys
 import threading
 import time
 from collections import Counter, deque
@@ -24,6 +22,7 @@ from typing import Any
 
 import zenoh
 
+from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
 from services.tracker.fetcher import ActiveFound, Fetched, Fetcher
 from services.tracker.settings import Settings, load_settings
@@ -271,26 +270,11 @@ class TrackerService:
             log.info("stopped; counters %s", dict(self.counters))
 
 
-def parent_gone(parent_pid: int | None) -> bool:
-    """True when a parent to follow was given and this process no longer has it."""
-    return parent_pid is not None and os.getppid() != parent_pid
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Composition root: settings, logging, session, service, loop, close."""
     settings = load_settings(argv, os.environ)
-    logging.basicConfig(
-        level=os.environ.get("AISLESIGHT_LOG_LEVEL", "INFO"),
-        format="%(asctime)s %(name)s %(levelname)s %(message)s",
-        stream=sys.stderr,
-    )
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    configure_logging()
+    stop = stop_on_signals()
     session = open_session(settings.connect, stop)
     if session is None:
         return 0

@@ -6,6 +6,7 @@ Hidden-state order: goals ``0..N-1``, then ``unknown`` (index ``N``), then ``irr
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,13 +51,17 @@ def initial_delta(n_goals: int) -> FloatArray:
     return d
 
 
-def phi(recent: FloatArray) -> float:
+def phi(recent: FloatArray | Sequence[FloatArray]) -> float:
     """Maximum over goals of the mean of the recent observation vectors.
 
     Args:
-        recent: ``(W, N)`` the last ``W <= window`` observation vectors, current one included.
+        recent: ``(W, N)`` (or ``W`` vectors of ``(N,)``): the last ``W <= window`` observation
+            vectors, oldest first, current one included.
     """
-    return float(np.asarray(recent).mean(axis=0).max())
+    total = np.array(recent[0], dtype=np.float64)
+    for row in recent[1:]:
+        total += row
+    return float((total / len(recent)).max())
 
 
 def emission_row(o: FloatArray, phi_value: float, p: HmmParams) -> FloatArray:

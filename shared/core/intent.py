@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
+from shared.core.actions import Action
 from shared.core.hmm import (
     emission_row,
     hidden_state_names,
@@ -17,11 +18,13 @@ from shared.core.hmm import (
 )
 from shared.core.layout import Layout
 from shared.core.motion import MotionState, Pose, Rejection, Step, ingest_pose
-from shared.core.observation import observe_state
+from shared.core.observation import Observation, observe_state
 from shared.core.params import HmmParams, TrackingParams
 from shared.core.policy import PolicyTables
 
 FloatArray = npt.NDArray[np.float64]
+OBSERVATION_MEMO = 1 << 18
+"""At most this many memoised observations per model (tens of MB)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,6 +44,9 @@ class IntentModel:
     hmm: HmmParams = field(default_factory=HmmParams)
     tracking: TrackingParams = field(default_factory=TrackingParams)
     transition: FloatArray = field(init=False, repr=False)
+    _observations: dict[tuple[int, int], Observation] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         if self.tables.goal_ids != self.layout.goal_ids:
@@ -130,7 +136,7 @@ def update_belief(
         ``(belief, phi, emission, backpointer)``.
     """
     recent = (*belief.recent, o)[-model.hmm.window :]
-    phi_value = phi(np.stack(recent))
+    phi_value = phi(recent)
     emission = emission_row(o, phi_value, model.hmm)
     vs = viterbi_step(belief.delta, model.transition, emission)
     return (
@@ -141,10 +147,23 @@ def update_belief(
     )
 
 
+def observation_of(model: IntentModel, state: int, action: Action) -> Observation:
+    """:func:`observe_state` of the model's tables, memoised per ``(state, action)`` (a pure
+    function of fixed tables; the hot path of online tracking)."""
+    key = (state, int(action))
+    memo = model._observations
+    obs = memo.get(key)
+    if obs is None:
+        obs = observe_state(model.tables.q, model.tables.reachable, state, action)
+        if len(memo) < OBSERVATION_MEMO:
+            memo[key] = obs
+    return obs
+
+
 def apply_step(model: IntentModel, belief: Belief, motion_step: Step) -> tuple[Belief, Estimate]:
     """Observe one recognised action and update the belief."""
     state = model.layout.state_of(*motion_step.cell, motion_step.heading)
-    obs = observe_state(model.tables.q, model.tables.reachable, state, motion_step.action)
+    obs = observation_of(model, state, motion_step.action)
     new_belief, phi_value, emission, back = update_belief(model, belief, obs.o)
     names = model.state_names
     return new_belief, Estimate(

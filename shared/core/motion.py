@@ -198,6 +198,9 @@ def walk_actions(
     """
     if a == b:
         return []
+    for action, (dx, dy) in zip(MOVES, MOVE_DELTAS, strict=True):
+        if (a[0] + dx, a[1] + dy) == b:  # the common case: one step to a 4-neighbour
+            return [action] if layout.is_free(*b) and max_len >= 1 else None
     parent: dict[tuple[int, int], tuple[tuple[int, int], Action]] = {}
     frontier = deque([(a, 0)])
     seen = {a}

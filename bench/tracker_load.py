@@ -145,7 +145,11 @@ def run(session: zenoh.Session, args: argparse.Namespace) -> None:
     for tick in range(ticks):
         t_s = tick * period
         row = rows[min(int(t_s), len(rows) - 1)]
-        for wid, pub in pubs.items():
+        for i, (wid, pub) in enumerate(pubs.items()):
+            # workers are spread evenly over the tick, as a real fleet's samples are
+            lag = start + (tick + i / len(pubs)) * period - time.perf_counter()
+            if lag > 0:
+                time.sleep(lag)
             msg = encode(PoseSample(t_s=t_s, x_m=row[0], y_m=row[1], heading_rad=row[2]))
             with lock:
                 sent[(wid, t_s)] = time.perf_counter()

@@ -12,6 +12,9 @@ from collections.abc import Sequence
 
 import zenoh
 
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+"""Where the embedded router listens by default and the services connect by default."""
+
 
 def client_config(connect: Sequence[str]) -> zenoh.Config:
     """A client session's config: explicit endpoints, multicast scouting off, wait for the router

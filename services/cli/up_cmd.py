@@ -17,10 +17,11 @@ from typing import Any
 import zenoh
 
 from services.cli.policy_cmd import default_cache_dir
+from services.session import DEFAULT_ENDPOINT
 from shared.keys import KeySpace, root_for
 from shared.layout_file import LayoutFileError, load_layout
 
-DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+DEFAULT_LISTEN = DEFAULT_ENDPOINT
 DEFAULT_LAYOUT = Path(__file__).resolve().parents[2] / "examples" / "paper" / "layout.json"
 STOP_TIMEOUT_S = 15.0
 

@@ -7,10 +7,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from services.session import default_instance
+from services.session import DEFAULT_ENDPOINT, default_instance
 from shared.keys import KeySpace, root_for
 
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+DEFAULT_CONNECT = DEFAULT_ENDPOINT
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from pathlib import Path
 import zenoh
 
 from services.process import configure_logging, parent_gone, stop_on_signals
-from services.session import open_session
+from services.session import DEFAULT_ENDPOINT, open_session
 from services.simulator.walk import spawn_walkers
 from shared.core.layout import Layout
 from shared.keys import KeySpace, check_id, root_for
@@ -29,7 +29,7 @@ from shared.layout_file import LayoutFileError, load_layout
 from shared.wire import PoseSample, encode
 
 log = logging.getLogger("aislesight.simulator")
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+DEFAULT_CONNECT = DEFAULT_ENDPOINT
 DEFAULT_LAYOUT = Path(__file__).resolve().parents[2] / "examples" / "paper" / "layout.json"
 
 

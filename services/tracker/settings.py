@@ -6,10 +6,10 @@ import argparse
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from services.session import default_instance
+from services.session import DEFAULT_ENDPOINT, default_instance
 from shared.keys import KeySpace, check_id, root_for
 
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+DEFAULT_CONNECT = DEFAULT_ENDPOINT
 
 
 @dataclass(frozen=True)

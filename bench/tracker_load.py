@@ -1,13 +1,20 @@
 """Tracker load benchmark through a real router. One command (after ``make install``)::
 
     .venv/bin/python bench/tracker_load.py [--workers 1000] [--rate-hz 2] [--seconds 10]
+                                           [--burst-workers 200] [--trackers 1]
 
-Starts ``aislesight up --no-demo`` (embedded router, policy cache, one tracker) on a free
-loopback port, then publishes W workers' poses at the given rate per worker: each worker walks
-the paper scenario's trajectory (one cell per second, so about one HMM step per second and
-worker). Prints the poses/s the tracker absorbed, the pose -> estimate latency (p50, p99) of the
-estimates that a pose revealed, and, measured in the same run over the same router, the raw
-zenoh put -> subscriber latency, so the ratio shows the service's own overhead.
+Starts a router (``aislesight router``), the policy cache on the paper layout and one or more
+trackers, each its own process on a free loopback port, then runs two phases:
+
+1. **Latency.** W workers publish poses at the given rate each, spread evenly over every period
+   as a real fleet's samples are. Every worker walks the paper scenario's trajectory at one cell
+   per second (positions interpolated between the recorded poses, 3 cm noise). Prints the
+   pose -> estimate latency (p50, p99) of the estimates that a pose revealed and, over the same
+   router in the same run, the raw zenoh put -> subscriber latency: the ratio is our overhead.
+2. **Throughput.** B further workers' poses at 10 Hz of walking time, all published as fast as
+   the publisher can (congestion control ``block``, so nothing is dropped on the way). Prints
+   the poses per second the tracker processes (from its own counters, published every 0.25 s),
+   with the publisher's rate beside it (the tracker cannot go faster than it is fed).
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import argparse
 import csv
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -24,6 +32,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -36,6 +45,8 @@ from shared.keys import KeySpace  # noqa: E402
 from shared.wire import PoseSample, encode  # noqa: E402
 
 KEYS = KeySpace()
+LAYOUT = ROOT / "examples" / "paper" / "layout.json"
+STATS_PERIOD_S = 0.25
 
 
 def free_port() -> int:
@@ -50,6 +61,116 @@ def paper_rows() -> list[tuple[float, float, float]]:
             (float(r["x_m"]), float(r["y_m"]), float(r["heading_rad"]))
             for r in csv.DictReader(handle)
         ]
+
+
+def walk(rows: list[tuple[float, float, float]], rate_hz: float, n: int, seed: int) -> list[bytes]:
+    """``n`` encoded poses of one worker walking the rows at one row per second."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        t = i / rate_hz
+        j = min(int(t), len(rows) - 2)
+        f = min(t - j, 1.0)
+        x = rows[j][0] * (1 - f) + rows[j + 1][0] * f + rng.normal(0, 0.03)
+        y = rows[j][1] * (1 - f) + rows[j + 1][1] * f + rng.normal(0, 0.03)
+        heading = rows[j][2] if f < 0.5 else rows[j + 1][2]
+        out.append(encode(PoseSample(t_s=round(t, 6), x_m=x, y_m=y, heading_rad=heading)))
+    return out
+
+
+class Stack:
+    """Router, policy cache and trackers as child processes."""
+
+    def __init__(self, trackers: int, profile: str | None) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.cache = tempfile.mkdtemp(prefix="aislesight-bench-")
+        py = [sys.executable]
+        common = ["--zenoh-connect", self.endpoint]
+        self.procs: list[subprocess.Popen[bytes]] = [
+            self._start([*py, "-m", "services.cli", "router", "--zenoh-listen", self.endpoint]),
+            self._start(
+                [*py, "-m", "services.policy_cache", "--cache-dir", self.cache]
+                + ["--layout", str(LAYOUT), *common]
+            ),
+        ]
+        for i in range(trackers):
+            runner = ["-m", "cProfile", "-o", profile] if profile and i == 0 else []
+            self.procs.append(
+                self._start(
+                    [*py, *runner, "-m", "services.tracker", "--instance", f"bench-t{i}"]
+                    + ["--stats-period-s", str(STATS_PERIOD_S), *common]
+                )
+            )
+
+    @staticmethod
+    def _start(cmd: list[str]) -> subprocess.Popen[bytes]:
+        env = dict(os.environ, AISLESIGHT_LOG_LEVEL="WARNING")
+        return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL)
+
+    def stop(self) -> None:
+        for p in reversed(self.procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        shutil.rmtree(self.cache, ignore_errors=True)
+
+
+class Watch:
+    """What comes back: estimates (latency) and the trackers' counters."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.lock = threading.Lock()
+        self.sent: dict[tuple[str, float], float] = {}
+        self.latencies: list[float] = []
+        self.estimates = 0
+        self.counters: dict[str, list[tuple[float, dict[str, int]]]] = {}
+        self.subs = [
+            session.declare_subscriber(KEYS.all_intents(), self.on_intent),
+            session.declare_subscriber(KEYS.all_services("tracker") + "/stats", self.on_stats),
+        ]
+
+    def on_intent(self, sample: zenoh.Sample) -> None:
+        now = time.perf_counter()
+        rec = json.loads(bytes(sample.payload))
+        with self.lock:
+            self.estimates += 1
+            t0 = self.sent.get((rec["worker_id"], rec["detected_t_s"]))
+        if t0 is not None and rec["t_s"] != rec["detected_t_s"]:
+            self.latencies.append(now - t0)
+
+    def on_stats(self, sample: zenoh.Sample) -> None:
+        rec = json.loads(bytes(sample.payload))
+        with self.lock:
+            self.counters.setdefault(rec["instance"], []).append(
+                (time.perf_counter(), rec["counters"])
+            )
+
+    def received(self) -> int:
+        """Poses the trackers have taken off their queues so far (latest counters)."""
+        with self.lock:
+            return sum(h[-1][1].get("poses_received", 0) for h in self.counters.values() if h)
+
+    def history(self) -> list[tuple[float, int]]:
+        """``(time, poses received by all trackers)`` at every stats message."""
+        with self.lock:
+            events = sorted(
+                (t, inst, c.get("poses_received", 0))
+                for inst, h in self.counters.items()
+                for t, c in h
+            )
+        last: dict[str, int] = {}
+        out = []
+        for t, inst, n in events:
+            last[inst] = n
+            out.append((t, sum(last.values())))
+        return out
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
 
 
 def raw_latency(session: zenoh.Session, n: int = 2000) -> list[float]:
@@ -72,117 +193,140 @@ def raw_latency(session: zenoh.Session, n: int = 2000) -> list[float]:
     return got
 
 
+def warm_up(session: zenoh.Session, watch: Watch) -> None:
+    """One worker until a tracker answers (tables built and loaded)."""
+    rows = paper_rows()
+    deadline = time.perf_counter() + 120
+    i = 0
+    while watch.estimates == 0 and time.perf_counter() < deadline:
+        x, y, h = rows[i % 5]
+        pose = PoseSample(t_s=float(i), x_m=x, y_m=y, heading_rad=h)
+        session.put(KEYS.worker_pose("warmup"), encode(pose))
+        i += 1
+        time.sleep(0.2)
+    if watch.estimates == 0:
+        raise SystemExit("no estimate within 120 s: is the stack running?")
+
+
+def latency_phase(session: zenoh.Session, watch: Watch, args: argparse.Namespace) -> dict[str, Any]:
+    rows = paper_rows()
+    ticks = int(args.seconds * args.rate_hz)
+    walks = {f"w{i}": walk(rows, args.rate_hz, ticks, i) for i in range(args.workers)}
+    pubs = {w: session.declare_publisher(KEYS.worker_pose(w)) for w in walks}
+    period = 1.0 / args.rate_hz
+    start = time.perf_counter()
+    n_sent = 0
+    for tick in range(ticks):
+        t_s = round(tick * period, 6)
+        for i, (wid, pub) in enumerate(pubs.items()):
+            lag = start + (tick + i / len(pubs)) * period - time.perf_counter()
+            if lag > 0:
+                time.sleep(lag)
+            with watch.lock:
+                watch.sent[(wid, t_s)] = time.perf_counter()
+            pub.put(walks[wid][tick])
+            n_sent += 1
+    elapsed = time.perf_counter() - start
+    time.sleep(2.0)
+    for pub in pubs.values():
+        pub.undeclare()
+    with watch.lock:
+        lat = np.array(watch.latencies) * 1000
+    return {"sent": n_sent, "elapsed": elapsed, "lat": lat}
+
+
+def throughput_phase(
+    session: zenoh.Session, watch: Watch, args: argparse.Namespace
+) -> dict[str, Any]:
+    rows = paper_rows()
+    per_worker = int((len(rows) - 1) * 10)
+    walks = [walk(rows, 10.0, per_worker, 1000 + i) for i in range(args.burst_workers)]
+    keys = [KEYS.worker_pose(f"b{i}") for i in range(args.burst_workers)]
+    pubs = [
+        session.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK) for k in keys
+    ]
+    before = watch.received()
+    time.sleep(1.0)
+    start = time.perf_counter()
+    n = 0
+    for tick in range(per_worker):
+        for pub, poses in zip(pubs, walks, strict=True):
+            pub.put(poses[tick])
+            n += 1
+    sent_s = time.perf_counter() - start
+    target = before + n
+    deadline = time.perf_counter() + 120
+    while watch.received() < target and time.perf_counter() < deadline:
+        time.sleep(0.05)
+    time.sleep(2 * STATS_PERIOD_S)
+    hist = [(t, c) for t, c in watch.history() if t >= start]
+    for pub in pubs:
+        pub.undeclare()
+    # the tracker's own rate: between the first and the last counter message of the burst
+    busy = [(t, c) for t, c in hist if before < c < target] or hist
+    (t0, c0), (t1, c1) = busy[0], busy[-1]
+    rate = (c1 - c0) / (t1 - t0) if t1 > t0 else float("nan")
+    return {
+        "sent": n,
+        "sent_rate": n / sent_s,
+        "received": watch.received() - before,
+        "rate": rate,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--workers", type=int, default=1000)
     parser.add_argument("--rate-hz", type=float, default=2.0)
     parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--burst-workers", type=int, default=200)
+    parser.add_argument("--trackers", type=int, default=1)
+    parser.add_argument("--profile", help="run the first tracker under cProfile, stats to FILE")
     args = parser.parse_args()
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    cache = tempfile.mkdtemp(prefix="aislesight-bench-")
-    up = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "services.cli",
-            "up",
-            "--no-demo",
-            "--zenoh-listen",
-            endpoint,
-            "--cache-dir",
-            cache,
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
+    stack = Stack(args.trackers, args.profile)
     try:
-        session = open_session([endpoint], threading.Event())
+        session = open_session([stack.endpoint], threading.Event())
         assert session is not None
         try:
-            run(session, args)
+            report(session, args)
         finally:
-            session.close()
+            session.close()  # type: ignore[no-untyped-call]
     finally:
-        os.killpg(up.pid, signal.SIGINT)
-        up.wait(timeout=30)
+        stack.stop()
 
 
-def run(session: zenoh.Session, args: argparse.Namespace) -> None:
-    rows = paper_rows()
-    sent: dict[tuple[str, float], float] = {}
-    latencies: list[float] = []
-    received = [0]
-    lock = threading.Lock()
-
-    def on_intent(sample: zenoh.Sample) -> None:
-        now = time.perf_counter()
-        rec = json.loads(bytes(sample.payload))
-        with lock:
-            received[0] += 1
-            t0 = sent.get((rec["worker_id"], rec["detected_t_s"]))
-        if t0 is not None and rec["t_s"] != rec["detected_t_s"]:
-            latencies.append(now - t0)
-
-    sub = session.declare_subscriber(KEYS.all_intents(), on_intent)
-    # warm-up: one worker until the tracker answers (tables built, model loaded)
-    deadline = time.perf_counter() + 60
-    t = 0.0
-    while received[0] == 0 and time.perf_counter() < deadline:
-        x, y, h = rows[int(t) % 5]
-        session.put(
-            KEYS.worker_pose("warmup"), encode(PoseSample(t_s=t, x_m=x, y_m=y, heading_rad=h))
-        )
-        t += 1.0
-        time.sleep(0.2)
-    pubs = {
-        f"w{i}": session.declare_publisher(KEYS.worker_pose(f"w{i}")) for i in range(args.workers)
-    }
-    period = 1.0 / args.rate_hz
-    ticks = int(args.seconds * args.rate_hz)
-    start = time.perf_counter()
-    n_sent = 0
-    for tick in range(ticks):
-        t_s = tick * period
-        row = rows[min(int(t_s), len(rows) - 1)]
-        for i, (wid, pub) in enumerate(pubs.items()):
-            # workers are spread evenly over the tick, as a real fleet's samples are
-            lag = start + (tick + i / len(pubs)) * period - time.perf_counter()
-            if lag > 0:
-                time.sleep(lag)
-            msg = encode(PoseSample(t_s=t_s, x_m=row[0], y_m=row[1], heading_rad=row[2]))
-            with lock:
-                sent[(wid, t_s)] = time.perf_counter()
-            pub.put(msg)
-            n_sent += 1
-        lag = start + (tick + 1) * period - time.perf_counter()
-        if lag > 0:
-            time.sleep(lag)
-    elapsed = time.perf_counter() - start
-    time.sleep(2.0)
-    sub.undeclare()
-    raw = raw_latency(session)
-    lat = np.array(latencies) * 1000
-    raw_ms = np.array(raw) * 1000
+def report(session: zenoh.Session, args: argparse.Namespace) -> None:
+    watch = Watch(session)
+    warm_up(session, watch)
+    lat = latency_phase(session, watch, args)
+    thr = throughput_phase(session, watch, args)
+    watch.close()
+    raw_ms = np.array(raw_latency(session)) * 1000
+    print(f"trackers: {args.trackers}")
     print(
-        f"workers {args.workers} at {args.rate_hz} Hz for {args.seconds:.0f} s: "
-        f"{n_sent} poses sent in {elapsed:.2f} s ({n_sent / elapsed:.0f} poses/s offered)"
+        f"latency phase: {args.workers} workers at {args.rate_hz} Hz for {args.seconds:.0f} s, "
+        f"{lat['sent']} poses in {lat['elapsed']:.2f} s "
+        f"({lat['sent'] / lat['elapsed']:.0f} poses/s offered)"
     )
-    print(f"estimates received {received[0]}")
-    if lat.size:
+    p50 = p99 = float("nan")
+    if lat["lat"].size:
+        p50, p99 = np.percentile(lat["lat"], 50), np.percentile(lat["lat"], 99)
         print(
-            f"pose -> estimate latency: p50 {np.percentile(lat, 50):.2f} ms, "
-            f"p99 {np.percentile(lat, 99):.2f} ms ({lat.size} samples)"
+            f"  pose -> estimate latency: p50 {p50:.2f} ms, p99 {p99:.2f} ms "
+            f"({lat['lat'].size} samples)"
         )
     if raw_ms.size:
-        print(
-            f"raw zenoh put -> subscriber: p50 {np.percentile(raw_ms, 50):.3f} ms, "
-            f"p99 {np.percentile(raw_ms, 99):.3f} ms"
-        )
-        if lat.size:
-            print(
-                f"overhead ratio (p50): {np.percentile(lat, 50) / np.percentile(raw_ms, 50):.1f}x"
-            )
+        r50, r99 = np.percentile(raw_ms, 50), np.percentile(raw_ms, 99)
+        print(f"  raw zenoh put -> subscriber: p50 {r50:.3f} ms, p99 {r99:.3f} ms")
+        print(f"  overhead ratio: p50 {p50 / r50:.1f}x, p99 {p99 / r99:.1f}x")
+    print(
+        f"throughput phase: {args.burst_workers} workers' poses at 10 Hz of walking, "
+        f"{thr['sent']} poses published at {thr['sent_rate']:.0f} poses/s"
+    )
+    print(
+        f"  processed by the tracker(s): {thr['received']} ({thr['sent'] - thr['received']} "
+        f"missing), {thr['rate']:.0f} poses/s; floor 5,000: {thr['rate'] / 5000:.2f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -6,6 +6,9 @@ site of a multi-site deployment (:func:`root_for`). Under the root::
     workers/{worker_id}/pose          PoseSample, published by whoever tracks people
     workers/{worker_id}/intent        IntentEstimate, one per HMM step (tracker)
     workers/{worker_id}/rejected      Rejection of an input, with its reason (tracker)
+    workers/{worker_id}/expired       WorkerExpired: the tracker stopped tracking the worker
+    workers/{worker_id}/alive         liveliness token a pose source may hold (optional)
+    workers/{worker_id}/tracked/{instance}  liveliness token: this tracker tracks the worker
     layouts/{layout_id}               put: register a layout document; get: read it back
     layouts/active                    put/get: the active layout id
     policy/{layout_id}                get: the serving tables (policy file bytes)
@@ -88,6 +91,46 @@ class KeySpace:
     def worker_rejected(self, worker_id: str) -> str:
         """Where rejections of a worker's inputs are published."""
         return self._k("workers", check_id(worker_id, "worker id"), "rejected")
+
+    def worker_expired(self, worker_id: str) -> str:
+        """Where the end of a worker's tracking is reported."""
+        return self._k("workers", check_id(worker_id, "worker id"), "expired")
+
+    def worker_alive(self, worker_id: str) -> str:
+        """Liveliness token a worker's pose source may declare (its loss ends the track)."""
+        return self._k("workers", check_id(worker_id, "worker id"), "alive")
+
+    def worker_tracked(self, worker_id: str, instance: str) -> str:
+        """Liveliness token of the tracker instance that tracks the worker."""
+        return self._k(
+            "workers", check_id(worker_id, "worker id"), "tracked", check_id(instance, "instance")
+        )
+
+    def all_alive(self) -> str:
+        """Every worker's ``alive`` token (a wildcard expression)."""
+        return self._k("workers", "*", "alive")
+
+    def all_tracked(self) -> str:
+        """Every ``tracked`` token (a wildcard expression)."""
+        return self._k("workers", "*", "tracked", "*")
+
+    def all_expired(self) -> str:
+        """Every worker's expiry reports (a wildcard expression)."""
+        return self._k("workers", "*", "expired")
+
+    def tracked_of(self, key: str) -> tuple[str, str] | None:
+        """``(worker_id, instance)`` of a ``tracked`` token key, or ``None``."""
+        head = f"{self.root}/workers/"
+        if not key.startswith(head):
+            return None
+        parts = key[len(head) :].split("/")
+        if len(parts) != 3 or parts[1] != "tracked" or not all(map(valid_id, parts[::2])):
+            return None
+        return parts[0], parts[2]
+
+    def instance_of(self, key: str, service: str) -> str | None:
+        """The instance id in ``root/services/{service}/{instance}``, or ``None``."""
+        return self._single_chunk(key, f"services/{check_id(service, 'service')}/", "")
 
     def all_poses(self) -> str:
         """Every worker's poses (a wildcard expression)."""

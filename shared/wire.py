@@ -80,6 +80,10 @@ class TrackState(BaseModel):
     recent: list[list[float]]
     step: int = Field(ge=0)
     motion: MotionStateWire
+    resumable: bool = True
+    """False on every step but the last of the steps one pose revealed: ``motion`` already
+    holds the state after that pose, so a tracker resuming the worker resumes from the last
+    resumable estimate and replays the poses after it."""
 
 
 class IntentEstimate(BaseModel):
@@ -117,6 +121,23 @@ class Rejection(BaseModel):
     code: str
     message: str
     key: str
+
+
+class WorkerExpired(BaseModel):
+    """A worker the tracker stopped tracking (payload of ``workers/{worker_id}/expired``).
+
+    ``reason``: ``timeout`` (no pose for ``idle_s``, over the tracker's limit) or ``gone``
+    (the worker's ``alive`` liveliness token disappeared).
+    """
+
+    model_config = _CONFIG
+    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
+    worker_id: str
+    reason: Literal["timeout", "gone"]
+    idle_s: float = Field(ge=0.0)
+    last_t_s: float | None = None
+    last_seq: int = Field(default=0, ge=0)
+    instance: str
 
 
 class ActiveLayout(BaseModel):
@@ -200,13 +221,14 @@ def decode(model: type[M], payload: bytes | str) -> M:
         raise WireError(code, f"{model.__name__}: {problems}") from None
 
 
-def track_state(track: Track) -> TrackState:
+def track_state(track: Track, resumable: bool = True) -> TrackState:
     """The wire form of a worker's track."""
     m = track.motion
     return TrackState(
         delta=[float(v) for v in track.belief.delta],
         recent=[[float(v) for v in o] for o in track.belief.recent],
         step=track.belief.step,
+        resumable=resumable,
         motion=MotionStateWire(
             cell=m.cell,
             heading=m.heading,
@@ -257,14 +279,15 @@ def intent_estimate(
     worker_id: str,
     layout_id: str,
     seq: int,
+    resumable: bool = True,
 ) -> IntentEstimate:
     """The wire message of one step: ``replay``'s record plus identity, ``seq`` and the state
-    of ``track`` (the worker's track after this step)."""
+    of ``track`` (the worker's track after this step; ``resumable`` as in :class:`TrackState`)."""
     record = estimate_record(model, est)
     return IntentEstimate(
         worker_id=worker_id,
         layout_id=layout_id,
         seq=seq,
-        track=track_state(track),
+        track=track_state(track, resumable),
         **record,
     )

@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from services.cli import evaluate_cmd, layout_cmd, policy_cmd, replay, simulate_cmd, up_cmd
+from services.cli import evaluate_cmd, layout_cmd, policy_cmd, replay, router_cmd, simulate_cmd, up_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,6 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     policy_cmd.add_parser(sub)
     evaluate_cmd.add_parser(sub)
     up_cmd.add_parser(sub)
+    router_cmd.add_parser(sub)
     simulate_cmd.add_parser(sub)
     return parser
 

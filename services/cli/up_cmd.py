@@ -34,6 +34,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--layout", type=Path, default=DEFAULT_LAYOUT, help="layout JSON to activate")
     p.add_argument("--no-demo", action="store_true", help="do not start the simulated fleet")
     p.add_argument("--workers", type=int, default=3, help="simulated workers (default 3)")
+    p.add_argument(
+        "--trackers", type=int, default=1, help="tracker processes sharing the workers (default 1)"
+    )
     p.add_argument("--cache-dir", type=Path, help="policy files (default as `policy build`)")
     p.add_argument("--site", help="site name: keys live under site/<name>/aislesight")
     p.set_defaults(run=run)
@@ -46,11 +49,11 @@ def connect_endpoint(listen: str) -> str:
     return listen
 
 
-def router_config(listen: str) -> zenoh.Config:
-    """A router session listening on ``listen``, multicast scouting off."""
+def router_config(*listen: str) -> zenoh.Config:
+    """A router session listening on every endpoint of ``listen``, multicast scouting off."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("router"))
-    conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     conf.insert_json5("scouting/multicast/enabled", "false")
     return conf
 
@@ -72,8 +75,10 @@ def child_commands(args: argparse.Namespace, cache_dir: Path) -> dict[str, list[
             str(args.layout),
             *common,
         ],
-        "tracker": [*py, "services.tracker", *common],
     }
+    for i in range(args.trackers):
+        name = "tracker" if args.trackers == 1 else f"tracker-{i + 1}"
+        commands[name] = [*py, "services.tracker", *common]
     if not args.no_demo:
         commands["simulator"] = [
             *py,
@@ -116,6 +121,9 @@ def print_banner(keys: KeySpace, listen: str, children: dict[str, subprocess.Pop
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``up``; returns when stopped."""
+    if args.trackers < 1:
+        print("aislesight up: --trackers must be >= 1", file=sys.stderr)
+        return 2
     try:
         load_layout(args.layout)
         keys = KeySpace(root_for(args.site))

@@ -8,6 +8,16 @@ Each pose goes through the core (``shared.core.motion.ingest_pose`` and
 HMM step is published as one ``IntentEstimate`` with a per-worker ``seq``. A bad pose is
 rejected on ``workers/{id}/rejected`` with its reason and the worker's state is left as it was;
 everybody else is served on.
+
+Several trackers share the workers: each holds a liveliness token ``services/tracker/{id}``
+and tracks the workers that rendezvous hashing over the live tokens gives it
+(:mod:`services.tracker.membership`). The others' workers are only buffered
+(:mod:`services.tracker.handover`) so that a worker moving here (a tracker died, joined or
+left) resumes from its last published estimate. A tracked worker has a liveliness token
+``workers/{id}/tracked/{instance}``; a worker with no pose for ``worker_ttl_s``, or whose
+``workers/{id}/alive`` token disappears, is expired and reported on ``workers/{id}/expired``.
+When the active layout or its tables change, every track is carried over
+(:mod:`shared.core.carry`): beliefs are kept.
 """
 
 from __future__ import annotations
@@ -25,7 +35,10 @@ import zenoh
 from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
 from services.tracker.fetcher import ActiveFound, Fetched, Fetcher
+from services.tracker.handover import WorkerBuffer, last_resumable, pending_poses, resume_track
+from services.tracker.membership import Membership
 from services.tracker.settings import Settings, load_settings
+from shared.core.carry import carry_track
 from shared.core.intent import IntentModel, Track, apply_step, new_track
 from shared.core.motion import ingest_pose
 from shared.wire import (
@@ -35,6 +48,7 @@ from shared.wire import (
     Rejection,
     ServiceStats,
     WireError,
+    WorkerExpired,
     decode,
     encode,
     intent_estimate,
@@ -43,8 +57,11 @@ from shared.wire import (
 log = logging.getLogger("aislesight.tracker")
 SERVICE = "tracker"
 JSON = "application/json"
-IDLE_WAIT_S = 0.005
-PARENT_CHECK_S = 0.5
+IDLE_WAIT_MIN_S = 0.0002
+IDLE_WAIT_MAX_S = 0.005
+"""The loop sleeps when idle: briefly after work (low latency), longer as it stays idle."""
+POSE_BATCH = 256
+SWEEP_PERIOD_S = 0.5
 
 
 class TrackerService:
@@ -59,39 +76,85 @@ class TrackerService:
         self.active: str | None = None
         self.model: IntentModel | None = None
         self.model_key: str | None = None
+        # the goals (and layout) the tracks' beliefs refer to; carried over when they change
+        self.track_goals: tuple[str, ...] | None = None
+        self.track_layout: str | None = None
+        self.membership = Membership(settings.instance)
+        self.settled_at = 0.0  # monotonic time before which moved workers are not taken over
         self.tracks: dict[str, Track] = {}
         self.seq: dict[str, int] = {}
-        self.held: deque[tuple[str, str, PoseSample]] = deque()
+        self.last_seen: dict[str, float] = {}
+        self.latest: dict[str, bytes] = {}  # last resumable estimate of each tracked worker
+        self.tokens: dict[str, Any] = {}  # tracked-worker liveliness tokens
+        self.others: dict[str, WorkerBuffer] = {}
+        self.acquiring: dict[str, float] = {}
+        self.held: deque[tuple[str, str, PoseSample, bytes]] = deque()
+        self._pose_workers: dict[str, str | None] = {}
 
     # --- inputs -------------------------------------------------------------------------
+    def pose_worker(self, key: str) -> str | None:
+        """The worker id of a pose key (memoised: the same keys come back all the time)."""
+        try:
+            return self._pose_workers[key]
+        except KeyError:
+            if len(self._pose_workers) > 1_000_000:
+                self._pose_workers.clear()
+            found = self._pose_workers[key] = self.keys.worker_of(key, "pose")
+            return found
+
     def on_pose(self, sample: zenoh.Sample) -> None:
-        """One sample on ``workers/*/pose``: decode, then track (or hold) or reject."""
+        """One sample on ``workers/*/pose``: track it, buffer it (another tracker's worker, or
+        one being taken over) or reject it."""
         key = str(sample.key_expr)
         self.counters["poses_received"] += 1
-        worker = self.keys.worker_of(key, "pose")
+        worker = self.pose_worker(key)
         if worker is None:
             self.counters["rejected_bad_key"] += 1
             log.warning("ignored a sample on %s: not workers/{worker_id}/pose", key)
             return
         if sample.kind != zenoh.SampleKind.PUT:
-            self.reject(worker, None, "not_a_put", "a delete is not a pose", key)
+            if self.membership.owns(worker):
+                self.reject(worker, None, "not_a_put", "a delete is not a pose", key)
             return
+        payload = sample.payload.to_bytes()
+        now = time.monotonic()
+        if not self.membership.owns(worker) or worker in self.acquiring:
+            self.buffer_of(worker, now).poses.append((key, payload))
+            return
+        if worker not in self.tracks and now < self.settled_at:
+            # the set of trackers just changed: the previous owner may still be letting go
+            self.acquiring[worker] = self.settled_at
+            self.buffer_of(worker, now).poses.append((key, payload))
+            return
+        self.last_seen[worker] = now
+        self.handle(worker, key, payload)
+
+    def buffer_of(self, worker: str, now: float) -> WorkerBuffer:
+        """The buffer of a worker tracked elsewhere (created on first use)."""
+        buf = self.others.get(worker)
+        if buf is None:
+            buf = self.others[worker] = WorkerBuffer(self.settings.handover_poses, now)
+        buf.last_seen = now
+        return buf
+
+    def handle(self, worker: str, key: str, payload: bytes) -> None:
+        """Decode one pose of a worker this tracker tracks, then track (or hold) or reject."""
         try:
-            pose = decode(PoseSample, sample.payload.to_bytes())
+            pose = decode_pose(payload)
         except WireError as exc:
             self.reject(worker, None, exc.code, exc.message, key)
             return
         if self.model is None:
-            self.hold(worker, key, pose)
+            self.hold(worker, key, pose, payload)
         else:
             self.track(worker, key, pose)
 
-    def hold(self, worker: str, key: str, pose: PoseSample) -> None:
+    def hold(self, worker: str, key: str, pose: PoseSample, payload: bytes) -> None:
         """Keep a pose until tables are available; drop (and reject) the oldest beyond the cap."""
-        self.held.append((worker, key, pose))
+        self.held.append((worker, key, pose, payload))
         self.counters["poses_held"] += 1
         while len(self.held) > self.settings.max_held:
-            w, k, p = self.held.popleft()
+            w, k, p, _ = self.held.popleft()
             self.counters["dropped_backlog"] += 1
             self.reject(
                 w,
@@ -114,7 +177,9 @@ class TrackerService:
                 key,
             )
             return
-        track = self.tracks.get(worker) or new_track(model)
+        track = self.tracks.get(worker)
+        if track is None:
+            track = self.take_over(worker)
         motion, steps, rejection = ingest_pose(
             model.layout, model.tracking, track.motion, pose.to_pose()
         )
@@ -124,7 +189,8 @@ class TrackerService:
         self.counters["poses_accepted"] += 1
         belief = track.belief
         out_key = self.keys.worker_intent(worker)
-        for step in steps:
+        last = len(steps) - 1
+        for i, step in enumerate(steps):
             belief, est = apply_step(model, belief, step)
             seq = self.seq.get(worker, 0) + 1
             self.seq[worker] = seq
@@ -135,10 +201,82 @@ class TrackerService:
                 worker_id=worker,
                 layout_id=self.active,
                 seq=seq,
+                resumable=i == last,
             )
-            self.session.put(out_key, encode(message), encoding=JSON)
+            body = encode(message)
+            self.session.put(out_key, body, encoding=JSON)
             self.counters["intents_published"] += 1
+            if i == last:
+                self.latest[worker] = body
         self.tracks[worker] = Track(motion=motion, belief=belief)
+
+    def take_over(self, worker: str) -> Track:
+        """Start tracking ``worker``: resume from its last resumable estimate if one was seen
+        (published by whoever tracked it before), else a new track; then replay the kept poses
+        that estimate has not seen. Returns the track to continue with."""
+        model = self.model
+        assert model is not None and self.active is not None
+        buf = self.others.pop(worker, None)
+        self.acquiring.pop(worker, None)
+        track, after_t_s = new_track(model), None
+        est = last_resumable(buf.intents) if buf is not None else None
+        if est is not None:
+            try:
+                track = resume_track(est, model, self.active)
+            except ValueError as exc:
+                self.counters["resume_failed"] += 1
+                log.warning("cannot resume %s from seq %d: %s", worker, est.seq, exc)
+            else:
+                self.seq[worker] = est.seq
+                after_t_s = track.motion.last_t_s
+                self.counters["workers_resumed"] += 1
+        self.tracks[worker] = track
+        self.last_seen.setdefault(worker, time.monotonic())
+        self.tokens[worker] = self.session.liveliness().declare_token(
+            self.keys.worker_tracked(worker, self.settings.instance)
+        )
+        for key, payload in pending_poses(buf, after_t_s):
+            self.counters["poses_replayed"] += 1
+            self.handle(worker, key, payload)
+        return self.tracks[worker]
+
+    def release(self, worker: str) -> None:
+        """Stop tracking a worker that now belongs to another tracker (keep what a take-over
+        back would need)."""
+        self.tracks.pop(worker, None)
+        self.seq.pop(worker, None)
+        buf = self.buffer_of(worker, self.last_seen.pop(worker, time.monotonic()))
+        latest = self.latest.pop(worker, None)
+        if latest is not None:
+            buf.intents.append(latest)
+        self.drop_token(worker)
+        self.counters["workers_released"] += 1
+
+    def expire(self, worker: str, reason: str, now: float) -> None:
+        """End a worker's track and report it; its next pose starts a new track."""
+        idle = max(0.0, now - self.last_seen.get(worker, now))
+        track = self.tracks.pop(worker, None)
+        body = WorkerExpired(
+            worker_id=worker,
+            reason=reason,  # type: ignore[arg-type]
+            idle_s=idle,
+            last_t_s=None if track is None else track.motion.last_t_s,
+            last_seq=self.seq.pop(worker, 0),
+            instance=self.settings.instance,
+        )
+        self.last_seen.pop(worker, None)
+        self.latest.pop(worker, None)
+        self.acquiring.pop(worker, None)
+        self.others.pop(worker, None)
+        self.drop_token(worker)
+        self.session.put(self.keys.worker_expired(worker), encode(body), encoding=JSON)
+        self.counters[f"workers_expired_{reason}"] += 1
+        log.info("expired %s (%s, idle %.1f s)", worker, reason, idle)
+
+    def drop_token(self, worker: str) -> None:
+        token = self.tokens.pop(worker, None)
+        if token is not None:
+            token.undeclare()
 
     def reject(self, worker: str, t_s: float | None, code: str, message: str, key: str) -> None:
         """Count, log and publish a rejection; the worker's state is untouched."""
@@ -147,6 +285,124 @@ class TrackerService:
         body = Rejection(worker_id=worker, t_s=t_s, code=code, message=message, key=key)
         self.session.put(self.keys.worker_rejected(worker), encode(body), encoding=JSON)
 
+    # --- other trackers -----------------------------------------------------------------
+    def on_intent(self, sample: zenoh.Sample) -> None:
+        """An estimate published by another tracker: keep it for a take-over."""
+        worker = self.keys.worker_of(str(sample.key_expr), "intent")
+        if worker is None or sample.kind != zenoh.SampleKind.PUT:
+            return
+        if worker in self.tracks:
+            # another tracker published for a worker tracked here: its view of the members
+            # lags ours; counted, never silently
+            self.counters["foreign_intents_for_tracked"] += 1
+            return
+        self.buffer_of(worker, time.monotonic()).intents.append(sample.payload.to_bytes())
+
+    def on_expired(self, sample: zenoh.Sample) -> None:
+        """Another tracker expired a worker: forget its estimates (a new track starts)."""
+        worker = self.keys.worker_of(str(sample.key_expr), "expired")
+        if worker is not None and worker not in self.tracks:
+            self.others.pop(worker, None)
+
+    def on_member(self, sample: zenoh.Sample) -> None:
+        """A tracker's liveliness token appeared or disappeared."""
+        instance = self.keys.instance_of(str(sample.key_expr), SERVICE)
+        if instance is None:
+            return
+        m = self.membership
+        changed = m.join(instance) if sample.kind == zenoh.SampleKind.PUT else m.leave(instance)
+        if not changed:
+            return
+        now = time.monotonic()
+        self.settled_at = now + self.settings.handover_grace_s
+        log.info("trackers now %s", sorted(m.members))
+        for worker in [w for w in self.tracks if not m.owns(w)]:
+            self.release(worker)
+        for worker in [w for w in self.held_workers() if not m.owns(w)]:
+            self.unhold(worker)
+        for worker in self.others:
+            if m.owns(worker):
+                self.acquiring[worker] = self.settled_at
+        for worker in [w for w in self.acquiring if not m.owns(w)]:
+            del self.acquiring[worker]
+
+    def held_workers(self) -> set[str]:
+        return {w for w, _, _, _ in self.held}
+
+    def unhold(self, worker: str) -> None:
+        """Move a worker's held poses to its buffer (it now belongs to another tracker)."""
+        keep: deque[tuple[str, str, PoseSample, bytes]] = deque()
+        now = time.monotonic()
+        for item in self.held:
+            if item[0] == worker:
+                self.buffer_of(worker, now).poses.append((item[1], item[3]))
+            else:
+                keep.append(item)
+        self.held = keep
+
+    def on_alive(self, sample: zenoh.Sample) -> None:
+        """A worker's ``alive`` token disappeared: the worker has gone."""
+        worker = self.keys.worker_of(str(sample.key_expr), "alive")
+        if worker is None or sample.kind != zenoh.SampleKind.DELETE:
+            return
+        if worker in self.tracks:
+            self.expire(worker, "gone", time.monotonic())
+        else:
+            self.others.pop(worker, None)
+            self.acquiring.pop(worker, None)
+
+    def on_query(self, query: zenoh.Query) -> None:
+        """``get workers/{id or *}/intent``: the last resumable estimate of each worker tracked
+        here that the selector names."""
+        wanted = query.key_expr
+        for worker, body in list(self.latest.items()):
+            key = self.keys.worker_intent(worker)
+            if wanted.intersects(zenoh.KeyExpr(key)):
+                query.reply(key, body, encoding=JSON)
+        query.drop()  # type: ignore[no-untyped-call]
+
+    def prefill(self) -> None:
+        """Ask the live trackers for the estimates of their workers (before joining them)."""
+        n = 0
+        replies = self.session.get(
+            self.keys.all_intents(), timeout=2.0, allowed_destination=zenoh.Locality.REMOTE
+        )
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            worker = self.keys.worker_of(str(reply.ok.key_expr), "intent")
+            if worker is not None:
+                self.buffer_of(worker, time.monotonic()).intents.append(reply.ok.payload.to_bytes())
+                n += 1
+        if n:
+            log.info("received the last estimates of %d workers from the live trackers", n)
+
+    def sweep(self, now: float) -> None:
+        """Take over workers whose hand-over time has come; expire idle workers and buffers."""
+        for worker, due in list(self.acquiring.items()):
+            if now < due:
+                continue
+            del self.acquiring[worker]
+            if not self.membership.owns(worker):
+                continue
+            buf = self.others.get(worker)
+            if self.model is not None:
+                self.safely(self.take_over, worker)
+            elif buf is not None:  # no tables yet: hold its poses like everyone else's
+                self.others.pop(worker)
+                for key, payload in buf.poses:
+                    self.safely(self.handle, worker, key, payload)
+                if buf.intents:
+                    self.others[worker] = WorkerBuffer(self.settings.handover_poses, now)
+                    self.others[worker].intents.extend(buf.intents)
+        ttl = self.settings.worker_ttl_s
+        for worker in [w for w, t in self.last_seen.items() if now - t > ttl]:
+            self.expire(worker, "timeout", now)
+        for worker in [w for w, b in self.others.items() if now - b.last_seen > ttl]:
+            del self.others[worker]
+            self.acquiring.pop(worker, None)
+
+    # --- layouts ------------------------------------------------------------------------
     def on_active(self, sample: zenoh.Sample) -> None:
         """A put on ``layouts/active``."""
         try:
@@ -171,12 +427,12 @@ class TrackerService:
             self.fetcher.want(status.layout_id)
 
     def follow(self, layout_id: str) -> None:
-        """Switch to ``layout_id`` (no-op if it is already the active one)."""
+        """Switch to ``layout_id`` (no-op if it is already the active one). Tracks are kept;
+        poses are held until the new tables arrive."""
         if self.settings.layout_id is not None or layout_id == self.active:
             return
         log.info("active layout: %s", layout_id)
         self.active, self.model, self.model_key = layout_id, None, None
-        self.tracks.clear()
         self.fetcher.want(layout_id)
 
     def on_fetched(self, item: ActiveFound | Fetched) -> None:
@@ -186,14 +442,26 @@ class TrackerService:
             return
         if item.layout_id != self.active or item.key == self.model_key:
             return
-        self.model, self.model_key = item.model, item.key
-        self.tracks.clear()
+        model = item.model
+        goals = model.layout.goal_ids
+        if self.tracks and self.track_goals is not None:
+            changed = self.track_layout != item.layout_id or self.track_goals != goals
+            if changed or self.model_key is not None:
+                old = self.track_goals
+                self.tracks = {w: carry_track(t, old, model) for w, t in self.tracks.items()}
+                self.counters["tracks_carried"] += len(self.tracks)
+        self.model, self.model_key = model, item.key
+        self.track_goals, self.track_layout = goals, item.layout_id
         self.counters["models_loaded"] += 1
         log.info(
-            "tracking on %s (tables %s); %d poses held", item.layout_id, item.key, len(self.held)
+            "tracking on %s (tables %s); %d tracks kept, %d poses held",
+            item.layout_id,
+            item.key,
+            len(self.tracks),
+            len(self.held),
         )
         while self.held and self.model is not None:
-            worker, key, pose = self.held.popleft()
+            worker, key, pose, _ = self.held.popleft()
             self.safely(self.track, worker, key, pose)
 
     # --- loop ---------------------------------------------------------------------------
@@ -210,6 +478,9 @@ class TrackerService:
         counters = dict(self.counters)
         counters["held_now"] = len(self.held)
         counters["workers"] = len(self.tracks)
+        counters["workers_elsewhere"] = len(self.others)
+        counters["acquiring_now"] = len(self.acquiring)
+        counters["trackers_live"] = len(self.membership.members)
         counters["fetch_failures"] = self.fetcher.failures
         stats = ServiceStats(service=SERVICE, instance=self.settings.instance, counters=counters)
         self.session.put(
@@ -219,11 +490,25 @@ class TrackerService:
     def run(self, stop: threading.Event) -> None:
         """Serve until ``stop`` is set."""
         keys, s = self.keys, self.session
+        remote = zenoh.Locality.REMOTE
         poses = s.declare_subscriber(
             keys.all_poses(), zenoh.handlers.FifoChannel(self.settings.pose_queue)
         )
+        intents = s.declare_subscriber(
+            keys.all_intents(), zenoh.handlers.FifoChannel(4096), allowed_origin=remote
+        )
+        expired = s.declare_subscriber(
+            keys.all_expired(), zenoh.handlers.FifoChannel(256), allowed_origin=remote
+        )
         active = s.declare_subscriber(keys.layouts_active(), zenoh.handlers.FifoChannel(64))
         status = s.declare_subscriber(keys.all_policy_status(), zenoh.handlers.FifoChannel(256))
+        queries = s.declare_queryable(keys.all_intents(), zenoh.handlers.FifoChannel(64))
+        members = s.liveliness().declare_subscriber(
+            keys.all_services(SERVICE), zenoh.handlers.FifoChannel(256), history=True
+        )
+        alive = s.liveliness().declare_subscriber(
+            keys.all_alive(), zenoh.handlers.FifoChannel(1024)
+        )
         fetch_thread = threading.Thread(target=self.fetcher.run, args=(stop,), name="fetch")
         fetch_thread.start()
         if self.settings.layout_id is not None:
@@ -231,13 +516,21 @@ class TrackerService:
             self.fetcher.want(self.settings.layout_id)
         else:
             self.fetcher.want_active()
+        self.safely(self.prefill)
         token = s.liveliness().declare_token(keys.service(SERVICE, self.settings.instance))
+        self.settled_at = time.monotonic() + self.settings.handover_grace_s
         sources: list[tuple[Any, Any]] = [
+            (members, self.on_member),
             (active, self.on_active),
             (status, self.on_status),
-            (poses, self.on_pose),
+            (expired, self.on_expired),
+            (alive, self.on_alive),
+            (queries, self.on_query),
+            (intents, self.on_intent),
         ]
+        entities = (poses, intents, expired, active, status, queries, members, alive)
         next_stats = next_check = time.monotonic()
+        idle_wait = IDLE_WAIT_MIN_S
         try:
             while not stop.is_set():
                 busy = False
@@ -246,28 +539,55 @@ class TrackerService:
                     if item is not None:
                         busy = True
                         self.safely(handle, item)
+                for _ in range(POSE_BATCH):
+                    item = poses.try_recv()
+                    if item is None:
+                        break
+                    busy = True
+                    self.safely(self.on_pose, item)
                 while not self.fetcher.results.empty():
                     busy = True
                     self.safely(self.on_fetched, self.fetcher.results.get_nowait())
                 now = time.monotonic()
-                if now >= next_stats:
-                    next_stats = now + self.settings.stats_period_s
-                    self.publish_stats()
                 if now >= next_check:
-                    next_check = now + PARENT_CHECK_S
+                    next_check = now + SWEEP_PERIOD_S
+                    self.safely(self.sweep, now)
                     if parent_gone(self.settings.parent_pid):
                         log.info("parent process is gone; stopping")
                         stop.set()
-                if not busy:
-                    stop.wait(IDLE_WAIT_S)
+                if self.acquiring and min(self.acquiring.values()) <= now:
+                    self.safely(self.sweep, now)
+                if now >= next_stats:
+                    next_stats = now + self.settings.stats_period_s
+                    self.safely(self.publish_stats)
+                if busy:
+                    idle_wait = IDLE_WAIT_MIN_S
+                else:
+                    stop.wait(idle_wait)
+                    idle_wait = min(idle_wait * 2, IDLE_WAIT_MAX_S)
         finally:
             stop.set()
             fetch_thread.join(timeout=30)
             self.publish_stats()
+            for worker in list(self.tokens):
+                self.drop_token(worker)
             token.undeclare()  # type: ignore[no-untyped-call]
-            for entity in (poses, active, status):
+            for entity in entities:
                 entity.undeclare()  # type: ignore[no-untyped-call]
             log.info("stopped; counters %s", dict(self.counters))
+
+
+def decode_pose(payload: bytes) -> PoseSample:
+    """A pose sample, parsed in one pass; a bad payload goes through :func:`decode` again so
+    that the error names exactly what is wrong.
+
+    Raises:
+        WireError: as :func:`shared.wire.decode`.
+    """
+    try:
+        return PoseSample.model_validate_json(payload)
+    except ValueError:
+        return decode(PoseSample, payload)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -26,6 +26,11 @@ class Settings:
         pose_queue: Capacity of the subscriber's FIFO channel.
         fetch_timeout_s: Timeout of one query to the policy cache.
         stats_period_s: How often counters are published.
+        worker_ttl_s: A worker with no pose for this long is expired (reported on
+            ``workers/{id}/expired``) and its state dropped.
+        handover_grace_s: After the set of live trackers changes, a worker that moves to this
+            instance is taken over this much later (its previous owner, if alive, has let go).
+        handover_poses: Poses kept per worker tracked elsewhere, replayed on take-over.
         parent_pid: Stop when this process is gone (set by ``aislesight up``).
     """
 
@@ -37,6 +42,9 @@ class Settings:
     pose_queue: int = 4096
     fetch_timeout_s: float = 10.0
     stats_period_s: float = 5.0
+    worker_ttl_s: float = 30.0
+    handover_grace_s: float = 0.3
+    handover_poses: int = 64
     parent_pid: int | None = None
 
 
@@ -59,6 +67,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--instance", help="instance id (default <host>-<pid>)")
     p.add_argument("--fetch-timeout-s", type=float, default=10.0)
     p.add_argument("--stats-period-s", type=float, default=5.0)
+    p.add_argument(
+        "--worker-ttl-s",
+        type=float,
+        help="expire a worker after this long without a pose (env AISLESIGHT_WORKER_TTL_S; "
+        "default 30)",
+    )
+    p.add_argument("--handover-grace-s", type=float, default=0.3)
+    p.add_argument("--handover-poses", type=int, default=64)
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
     return p
 
@@ -72,6 +88,16 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
     ]
     if args.max_held < 1:
         p.error("--max-held must be >= 1")
+    ttl = args.worker_ttl_s
+    if ttl is None:
+        try:
+            ttl = float(env.get("AISLESIGHT_WORKER_TTL_S", "30"))
+        except ValueError:
+            p.error("AISLESIGHT_WORKER_TTL_S must be a number of seconds")
+    if not ttl > 0:
+        p.error("--worker-ttl-s must be > 0")
+    if args.handover_grace_s < 0 or args.handover_poses < 1:
+        p.error("--handover-grace-s must be >= 0 and --handover-poses >= 1")
     return Settings(
         connect=tuple(connect),
         keys=KeySpace(root_for(args.site or env.get("AISLESIGHT_SITE") or None)),
@@ -80,5 +106,8 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         max_held=args.max_held,
         fetch_timeout_s=args.fetch_timeout_s,
         stats_period_s=args.stats_period_s,
+        worker_ttl_s=ttl,
+        handover_grace_s=args.handover_grace_s,
+        handover_poses=args.handover_poses,
         parent_pid=args.parent_pid,
     )

@@ -98,7 +98,7 @@ def test_intent_carries_every_replay_field(model: IntentModel) -> None:
         assert (wire["worker_id"], wire["layout_id"], wire["seq"]) == ("w1", "test", seq)
         assert wire["schema_version"] == 1
         assert decode(IntentEstimate, encode(msg)) == msg
-        assert set(wire["track"]) == {"delta", "recent", "step", "motion"}
+        assert set(wire["track"]) == {"delta", "recent", "step", "motion", "resumable"}
         assert set(wire["track"]["motion"]) == {
             "cell", "heading", "since_t_s", "last_t_s", "last_x_m", "last_y_m", "ref_x_m",
             "ref_y_m",

@@ -7,6 +7,7 @@ site of a multi-site deployment (:func:`root_for`). Under the root::
     workers/{worker_id}/intent        IntentEstimate, one per HMM step (tracker)
     workers/{worker_id}/rejected      Rejection of an input, with its reason (tracker)
     workers/{worker_id}/expired       WorkerExpired: the tracker stopped tracking the worker
+    workers/{worker_id}/handover      TrackHandover: state passed on when a worker changes tracker
     workers/{worker_id}/alive         liveliness token a pose source may hold (optional)
     workers/{worker_id}/tracked/{instance}  liveliness token: this tracker tracks the worker
     layouts/{layout_id}               put: register a layout document; get: read it back
@@ -95,6 +96,14 @@ class KeySpace:
     def worker_expired(self, worker_id: str) -> str:
         """Where the end of a worker's tracking is reported."""
         return self._k("workers", check_id(worker_id, "worker id"), "expired")
+
+    def worker_handover(self, worker_id: str) -> str:
+        """Where a tracker letting a worker go publishes its state."""
+        return self._k("workers", check_id(worker_id, "worker id"), "handover")
+
+    def all_handovers(self) -> str:
+        """Every worker's hand-over messages (a wildcard expression)."""
+        return self._k("workers", "*", "handover")
 
     def worker_alive(self, worker_id: str) -> str:
         """Liveliness token a worker's pose source may declare (its loss ends the track)."""

@@ -123,6 +123,21 @@ class Rejection(BaseModel):
     key: str
 
 
+class TrackHandover(BaseModel):
+    """A worker's state, published by the tracker that lets the worker go to another one
+    (payload of ``workers/{worker_id}/handover``): newer than its last estimate when poses
+    since then revealed no step."""
+
+    model_config = _CONFIG
+    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
+    worker_id: str
+    layout_id: str
+    goal_ids: list[str]
+    seq: int = Field(ge=0)
+    track: TrackState
+    instance: str
+
+
 class WorkerExpired(BaseModel):
     """A worker the tracker stopped tracking (payload of ``workers/{worker_id}/expired``).
 

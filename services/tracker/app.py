@@ -35,7 +35,7 @@ import zenoh
 from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
 from services.tracker.fetcher import ActiveFound, Fetched, Fetcher
-from services.tracker.handover import WorkerBuffer, last_resumable, pending_poses, resume_track
+from services.tracker.handover import WorkerBuffer, newest_state, pending_poses, resume_track
 from services.tracker.membership import Membership
 from services.tracker.settings import Settings, load_settings
 from shared.core.carry import carry_track
@@ -47,11 +47,13 @@ from shared.wire import (
     PoseSample,
     Rejection,
     ServiceStats,
+    TrackHandover,
     WireError,
     WorkerExpired,
     decode,
     encode,
     intent_estimate,
+    track_state,
 )
 
 log = logging.getLogger("aislesight.tracker")
@@ -219,15 +221,15 @@ class TrackerService:
         buf = self.others.pop(worker, None)
         self.acquiring.pop(worker, None)
         track, after_t_s = new_track(model), None
-        est = last_resumable(buf.intents) if buf is not None else None
-        if est is not None:
+        found = newest_state(buf) if buf is not None else None
+        if found is not None:
             try:
-                track = resume_track(est, model, self.active)
+                track = resume_track(found, model, self.active)
             except ValueError as exc:
                 self.counters["resume_failed"] += 1
-                log.warning("cannot resume %s from seq %d: %s", worker, est.seq, exc)
+                log.warning("cannot resume %s from seq %d: %s", worker, found.seq, exc)
             else:
-                self.seq[worker] = est.seq
+                self.seq[worker] = found.seq
                 after_t_s = track.motion.last_t_s
                 self.counters["workers_resumed"] += 1
         self.tracks[worker] = track
@@ -241,14 +243,27 @@ class TrackerService:
         return self.tracks[worker]
 
     def release(self, worker: str) -> None:
-        """Stop tracking a worker that now belongs to another tracker (keep what a take-over
-        back would need)."""
-        self.tracks.pop(worker, None)
-        self.seq.pop(worker, None)
+        """Stop tracking a worker that now belongs to another tracker: publish its state for
+        the new owner, keep what a take-over back would need."""
+        track = self.tracks.pop(worker)
+        seq = self.seq.pop(worker, 0)
         buf = self.buffer_of(worker, self.last_seen.pop(worker, time.monotonic()))
         latest = self.latest.pop(worker, None)
         if latest is not None:
             buf.intents.append(latest)
+        if self.track_layout is not None and self.track_goals is not None:
+            body = encode(
+                TrackHandover(
+                    worker_id=worker,
+                    layout_id=self.track_layout,
+                    goal_ids=list(self.track_goals),
+                    seq=seq,
+                    track=track_state(track),
+                    instance=self.settings.instance,
+                )
+            )
+            buf.handover = body
+            self.session.put(self.keys.worker_handover(worker), body, encoding=JSON)
         self.drop_token(worker)
         self.counters["workers_released"] += 1
 
@@ -297,6 +312,13 @@ class TrackerService:
             self.counters["foreign_intents_for_tracked"] += 1
             return
         self.buffer_of(worker, time.monotonic()).intents.append(sample.payload.to_bytes())
+
+    def on_handover(self, sample: zenoh.Sample) -> None:
+        """Another tracker let a worker go: keep its state for the take-over."""
+        worker = self.keys.worker_of(str(sample.key_expr), "handover")
+        if worker is None or sample.kind != zenoh.SampleKind.PUT or worker in self.tracks:
+            return
+        self.buffer_of(worker, time.monotonic()).handover = sample.payload.to_bytes()
 
     def on_expired(self, sample: zenoh.Sample) -> None:
         """Another tracker expired a worker: forget its estimates (a new track starts)."""
@@ -500,6 +522,9 @@ class TrackerService:
         expired = s.declare_subscriber(
             keys.all_expired(), zenoh.handlers.FifoChannel(256), allowed_origin=remote
         )
+        handovers = s.declare_subscriber(
+            keys.all_handovers(), zenoh.handlers.FifoChannel(4096), allowed_origin=remote
+        )
         active = s.declare_subscriber(keys.layouts_active(), zenoh.handlers.FifoChannel(64))
         status = s.declare_subscriber(keys.all_policy_status(), zenoh.handlers.FifoChannel(256))
         queries = s.declare_queryable(keys.all_intents(), zenoh.handlers.FifoChannel(64))
@@ -524,11 +549,12 @@ class TrackerService:
             (active, self.on_active),
             (status, self.on_status),
             (expired, self.on_expired),
+            (handovers, self.on_handover),
             (alive, self.on_alive),
             (queries, self.on_query),
             (intents, self.on_intent),
         ]
-        entities = (poses, intents, expired, active, status, queries, members, alive)
+        entities = (poses, intents, expired, handovers, active, status, queries, members, alive)
         next_stats = next_check = time.monotonic()
         idle_wait = IDLE_WAIT_MIN_S
         try:

@@ -1,12 +1,14 @@
 """Taking over a worker from another tracker: what a tracker keeps about workers it does not
-track, and how it rebuilds a track from the last estimate published for the worker.
+track, and how it rebuilds a track from what was last published about the worker.
 
 Every tracker receives every pose and every estimate. For a worker tracked elsewhere it keeps,
-undecoded, the last few estimates and the last ``handover_poses`` poses. When the worker moves
-to it (its tracker died, or joined/left the set of live trackers) it resumes from the newest
-*resumable* estimate (the last step of a pose: its state describes the worker after that pose)
-and replays the kept poses recorded after that state's last accepted pose. Because the core is
-deterministic, the estimates that follow are the ones the previous tracker would have published.
+undecoded, the last few estimates, the last hand-over message and the last ``handover_poses``
+poses. When the worker moves to it (its tracker died, or a tracker joined or left) it resumes
+from the newest state it has: the hand-over message of a tracker that let the worker go (its
+state after the last pose it processed), or else the newest *resumable* estimate (the last
+step of a pose: its state describes the worker after that pose); then it replays the kept poses
+recorded after that state's last accepted pose. The core is deterministic, so the estimates
+that follow are the ones the previous tracker would have published.
 """
 
 from __future__ import annotations
@@ -17,7 +19,14 @@ from dataclasses import dataclass, field
 
 from shared.core.carry import carry_track
 from shared.core.intent import IntentModel, Track
-from shared.wire import IntentEstimate, WireError, decode, track_from_state
+from shared.wire import (
+    IntentEstimate,
+    TrackHandover,
+    TrackState,
+    WireError,
+    decode,
+    track_from_state,
+)
 
 INTENT_HISTORY = 8
 """Estimates kept per worker tracked elsewhere (one pose reveals at most a few steps)."""
@@ -30,6 +39,7 @@ class WorkerBuffer:
     Attributes:
         poses: ``(key, payload)`` of the latest poses, oldest first.
         intents: Payloads of the latest estimates, oldest first.
+        handover: Payload of the latest hand-over message, if any.
         last_seen: Monotonic time of the latest pose.
     """
 
@@ -37,13 +47,30 @@ class WorkerBuffer:
     last_seen: float
     poses: deque[tuple[str, bytes]] = field(init=False)
     intents: deque[bytes] = field(init=False)
+    handover: bytes | None = None
 
     def __post_init__(self) -> None:
         self.poses = deque(maxlen=self.max_poses)
         self.intents = deque(maxlen=INTENT_HISTORY)
 
 
-def last_resumable(intents: deque[bytes] | list[bytes]) -> IntentEstimate | None:
+@dataclass(frozen=True)
+class Resume:
+    """A published state to resume a worker from.
+
+    Attributes:
+        seq: The ``seq`` of the last estimate that state includes.
+        layout_id, goal_ids: Where the state was computed.
+        state: The track state.
+    """
+
+    seq: int
+    layout_id: str
+    goal_ids: tuple[str, ...]
+    state: TrackState
+
+
+def last_resumable(intents: deque[bytes] | list[bytes]) -> Resume | None:
     """The newest decodable estimate whose state is resumable (``None`` if there is none)."""
     for payload in reversed(intents):
         try:
@@ -51,23 +78,36 @@ def last_resumable(intents: deque[bytes] | list[bytes]) -> IntentEstimate | None
         except WireError:
             continue
         if est.track.resumable:
-            return est
+            goals = tuple(list(est.probabilities)[:-2])
+            return Resume(est.seq, est.layout_id, goals, est.track)
     return None
 
 
-def resume_track(est: IntentEstimate, model: IntentModel, layout_id: str) -> Track:
-    """The track that ``est`` describes, carried onto ``model`` (layout ``layout_id``) when it
-    was published on another layout or other goals (see :mod:`shared.core.carry`).
+def newest_state(buffer: WorkerBuffer) -> Resume | None:
+    """The hand-over state if it is at least as new as the last resumable estimate, else
+    that estimate's state (``None`` when neither exists)."""
+    from_intent = last_resumable(buffer.intents)
+    if buffer.handover is not None:
+        try:
+            h = decode(TrackHandover, buffer.handover)
+        except WireError:
+            return from_intent
+        if from_intent is None or h.seq >= from_intent.seq:
+            return Resume(h.seq, h.layout_id, tuple(h.goal_ids), h.track)
+    return from_intent
+
+
+def resume_track(found: Resume, model: IntentModel, layout_id: str) -> Track:
+    """The track that ``found`` describes, carried onto ``model`` (layout ``layout_id``) when
+    it was computed on another layout or other goals (see :mod:`shared.core.carry`).
 
     Raises:
-        ValueError: when the state does not fit the goals the estimate names.
+        ValueError: when the state does not fit the goals it names.
     """
-    names = list(est.probabilities)
-    old_goals = tuple(names[:-2])
-    track = track_from_state(est.track, len(old_goals))
-    if est.layout_id == layout_id and old_goals == model.layout.goal_ids:
+    track = track_from_state(found.state, len(found.goal_ids))
+    if found.layout_id == layout_id and found.goal_ids == model.layout.goal_ids:
         return track
-    return carry_track(track, old_goals, model)
+    return carry_track(track, found.goal_ids, model)
 
 
 def pending_poses(buffer: WorkerBuffer | None, after_t_s: float | None) -> list[tuple[str, bytes]]:
@@ -88,8 +128,7 @@ def pending_poses(buffer: WorkerBuffer | None, after_t_s: float | None) -> list[
 
 def _t_s(payload: bytes) -> float | None:
     try:
-        raw = json.loads(payload)
-        t = raw["t_s"]
+        t = json.loads(payload)["t_s"]
         return float(t) if isinstance(t, int | float) else None
     except (ValueError, KeyError, TypeError):
         return None

@@ -130,3 +130,21 @@ def get_one(session: zenoh.Session, key: str, timeout_s: float = 5.0) -> tuple[b
 def tokens(session: zenoh.Session, key_expr: str) -> list[str]:
     """Keys of the liveliness tokens present under ``key_expr``."""
     return [str(r.ok.key_expr) for r in session.liveliness().get(key_expr, timeout=2.0) if r.ok]
+
+
+class TimedCollector(Collector):
+    """A :class:`Collector` that also records when each sample arrived (monotonic seconds)."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+        self.times: list[float] = []
+        super().__init__(session, key_expr)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        item = (str(sample.key_expr), json.loads(sample.payload.to_bytes()))
+        with self._lock:
+            self._items.append(item)
+            self.times.append(time.monotonic())
+
+    def timed(self, key: str) -> list[tuple[float, Any]]:
+        with self._lock:
+            return [(t, v) for t, (k, v) in zip(self.times, self._items, strict=True) if k == key]

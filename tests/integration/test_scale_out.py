@@ -1,0 +1,355 @@
+"""Several trackers, kill -9, expiry, a layout change mid-walk and a site prefix: real
+processes around a real router on loopback."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+
+from services.cli import replay
+from services.tracker.membership import owner
+from shared.core.carry import carry_track
+from shared.core.intent import IntentModel, advance
+from shared.estimate_record import estimate_record
+from shared.fast.build import build_policy_fast
+from shared.keys import KeySpace, root_for
+from shared.layout_file import load_layout, parse_layout_json
+from shared.policy_store import as_stored, policy_key
+from shared.trajectory_file import read_trajectory
+from shared.wire import (
+    ActiveLayout,
+    IntentEstimate,
+    PolicyStatus,
+    PoseSample,
+    decode,
+    encode,
+    track_from_state,
+)
+from tests.integration.support import (
+    ROOT,
+    Collector,
+    Proc,
+    TimedCollector,
+    client,
+    free_port,
+    get_one,
+    start_router,
+    start_service,
+    tokens,
+    wait_until,
+)
+
+LAYOUT = ROOT / "examples" / "paper" / "layout.json"
+TRAJECTORY = ROOT / "examples" / "paper" / "trajectory.csv"
+LAYOUT_ID = "paper-20x20"
+K = KeySpace()
+ROWS = read_trajectory(TRAJECTORY)
+
+
+@dataclass
+class Bus:
+    endpoint: str
+    log_dir: Path
+    cache_dir: Path
+    session: zenoh.Session
+    intents: TimedCollector
+
+
+@pytest.fixture(scope="module")
+def bus(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bus]:
+    base = tmp_path_factory.mktemp("scale")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    log_dir, cache_dir = base / "logs", base / "cache"
+    log_dir.mkdir()
+    router = start_router(endpoint, log_dir)
+    procs: list[Proc] = [router]
+    session = None
+    try:
+        session = client(endpoint)
+        cache = start_service(
+            "services.policy_cache", endpoint, log_dir, "--cache-dir", str(cache_dir),
+            "--layout", str(LAYOUT),
+        )  # fmt: skip
+        procs.append(cache)
+        wait_until("the paper tables", lambda: ready(session, K, LAYOUT_ID), timeout_s=60)
+        yield Bus(endpoint, log_dir, cache_dir, session, TimedCollector(session, K.all_intents()))
+        assert cache.stop() == 0, cache.log()
+        procs.remove(cache)
+    finally:
+        if session is not None:
+            session.close()
+        for p in procs[::-1]:
+            if p.popen.poll() is None:
+                p.stop()
+
+
+def ready(session: zenoh.Session, keys: KeySpace, layout_id: str) -> PolicyStatus | None:
+    ok, payload = get_one(session, keys.policy_status(layout_id), timeout_s=2.0)
+    status = decode(PolicyStatus, payload) if ok else None
+    return status if status is not None and status.state == "ready" else None
+
+
+def tracker(bus: Bus, instance: str, *extra: str) -> Proc:
+    proc = start_service(
+        "services.tracker", bus.endpoint, bus.log_dir, "--instance", instance,
+        "--stats-period-s", "0.25", *extra,
+    )  # fmt: skip
+    wait_until(
+        f"tracker {instance}'s token", lambda: tokens(bus.session, K.service("tracker", instance))
+    )
+    return proc
+
+
+def replay_records(trajectory: Path = TRAJECTORY) -> list[dict[str, Any]]:
+    out = io.StringIO()
+    args = argparse.Namespace(
+        layout=LAYOUT, trajectory=trajectory, format="jsonl", plot=None, plot_worker=None,
+        skip_invalid=False,
+    )  # fmt: skip
+    assert replay.run(args, out) == 0
+    return [json.loads(line) for line in out.getvalue().splitlines()]
+
+
+def publish_rows(
+    session: zenoh.Session, workers: list[str], rows: range, pause_s: float = 0.03
+) -> None:
+    for i in rows:
+        p = ROWS[i].pose
+        body = encode(PoseSample(t_s=p.t_s, x_m=p.x_m, y_m=p.y_m, heading_rad=p.heading_rad))
+        for w in workers:
+            session.put(K.worker_pose(w), body)
+        time.sleep(pause_s)
+
+
+def by_seq(items: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Estimates deduplicated by ``seq`` (a repeat must be identical), in ``seq`` order."""
+    seen: dict[int, dict[str, Any]] = {}
+    for item in items:
+        first = seen.setdefault(item["seq"], item)
+        assert first == item, f"seq {item['seq']} published twice with different content"
+    return [seen[s] for s in sorted(seen)]
+
+
+def replay_fields_equal(got: list[dict[str, Any]], want: list[dict[str, Any]]) -> None:
+    assert [g["seq"] for g in got] == list(range(1, len(want) + 1))
+    for g, e in zip(got, want, strict=True):
+        assert {k: g[k] for k in e} == e, f"step {e['step']} differs"
+
+
+def stats(session: zenoh.Session, instance: str) -> dict[str, int]:
+    """The next counters the tracker publishes (every 0.25 s)."""
+    c = Collector(session, K.service_stats("tracker", instance))
+    try:
+        got = wait_until(f"{instance}'s stats", c.items, timeout_s=5)
+        return dict(got[-1]["counters"])
+    finally:
+        c.sub.undeclare()
+
+
+def tracked(session: zenoh.Session) -> dict[str, list[str]]:
+    """Worker -> instances holding a ``tracked`` token for it."""
+    out: dict[str, list[str]] = {}
+    for key in tokens(session, K.all_tracked()):
+        parsed = K.tracked_of(key)
+        assert parsed is not None, key
+        out.setdefault(parsed[0], []).append(parsed[1])
+    return out
+
+
+def test_two_trackers_share_workers_hand_over_and_survive_kill_9(bus: Bus) -> None:
+    """t1 alone; t2 joins mid-walk (half the workers move to it); t1 is killed with SIGKILL
+    (its workers continue on t2 within 3 s). Every worker's estimates, deduplicated by seq,
+    equal ``replay``'s exactly: nothing dropped, nothing tracked twice, no reset."""
+    want = replay_records()
+    both = {"so-t1", "so-t2"}
+    candidates = [f"sw{i}" for i in range(40)]
+    on_t1 = [w for w in candidates if owner(w, both) == "so-t1"][:3]
+    on_t2 = [w for w in candidates if owner(w, both) == "so-t2"][:3]
+    workers = on_t1 + on_t2
+    t1 = tracker(bus, "so-t1", "--handover-grace-s", "0.3")
+    t2: Proc | None = None
+    try:
+        publish_rows(bus.session, workers, range(0, 12))
+        wait_until("t1 tracks all six", lambda: sorted(tracked(bus.session)) == sorted(workers))
+        t2 = tracker(bus, "so-t2", "--handover-grace-s", "0.3")
+        expected_owners = {w: ["so-t1"] for w in on_t1} | {w: ["so-t2"] for w in on_t2}
+        wait_until("the hand-over to t2", lambda: tracked(bus.session) == expected_owners)
+        publish_rows(bus.session, workers, range(12, 24))
+        time.sleep(0.3)
+        before = {w: len(bus.intents.items(K.worker_intent(w))) for w in workers}
+        t1.popen.kill()  # SIGKILL: no goodbye, no hand-over message
+        killed_at = time.monotonic()
+        t1.popen.wait()
+        publish_rows(bus.session, workers, range(24, len(ROWS)))
+
+        def complete() -> bool:
+            return all(
+                len(by_seq(bus.intents.items(K.worker_intent(w)))) >= len(want) for w in workers
+            )
+
+        wait_until("every worker's estimates", complete)
+        for w in workers:
+            replay_fields_equal(by_seq(bus.intents.items(K.worker_intent(w))), want)
+        for w in on_t1:  # continued on t2, well within 3 s of the kill
+            timed = bus.intents.timed(K.worker_intent(w))
+            first_after = min(t for t, v in timed[before[w] :] if t > killed_at)
+            assert first_after - killed_at < 3.0
+        assert tracked(bus.session) == {w: ["so-t2"] for w in workers}
+        counters = stats(bus.session, "so-t2")
+        assert counters["workers_resumed"] >= 6, counters  # 3 at the join, 3 after the kill
+        assert counters["workers"] == 6 and counters["trackers_live"] == 1
+        assert counters.get("foreign_intents_for_tracked", 0) == 0, counters
+    finally:
+        if t1.popen.poll() is None:
+            t1.stop()
+        if t2 is not None:
+            assert t2.stop() == 0, t2.log()
+
+
+def test_idle_and_departed_workers_are_expired_and_reported(bus: Bus) -> None:
+    t = tracker(bus, "so-exp", "--worker-ttl-s", "1.0")
+    expired = Collector(bus.session, K.all_expired())
+    try:
+        alive = bus.session.liveliness().declare_token(K.worker_alive("leaver"))
+        publish_rows(bus.session, ["idle", "leaver"], range(0, 6))
+        wait_until("both tracked", lambda: {"idle", "leaver"} <= set(tracked(bus.session)))
+        alive.undeclare()
+        gone = wait_until("leaver's expiry", lambda: expired.items(K.worker_expired("leaver")))
+        assert gone[0]["reason"] == "gone" and gone[0]["instance"] == "so-exp"
+        assert gone[0]["last_seq"] >= 1 and gone[0]["last_t_s"] == ROWS[5].pose.t_s
+        late = wait_until("idle's expiry", lambda: expired.items(K.worker_expired("idle")))
+        assert late[0]["reason"] == "timeout" and late[0]["idle_s"] > 1.0
+        wait_until("no tracked tokens left", lambda: not tracked(bus.session))
+        # a worker seen again after its expiry starts a new track
+        n = len(bus.intents.items(K.worker_intent("idle")))
+        publish_rows(bus.session, ["idle"], range(0, 3))
+        again = wait_until(
+            "idle's new track", lambda: bus.intents.items(K.worker_intent("idle"))[n:]
+        )
+        assert again[0]["seq"] == 1 and again[0]["step"] == 1
+        counters = stats(bus.session, "so-exp")
+        assert counters["workers_expired_gone"] == 1 and counters["workers_expired_timeout"] >= 1
+    finally:
+        expired.sub.undeclare()
+        assert t.stop() == 0, t.log()
+
+
+def moved_layout() -> dict[str, Any]:
+    """The paper layout with one rack tile moved (off the walk): (16, 3) blocked, (12, 3) free."""
+    doc = json.loads(LAYOUT.read_text())
+    grid = [list(r) for r in doc["grid"]]
+    row = len(grid) - 1 - 3
+    assert grid[row][16] == "." and grid[row][12] == "#"
+    grid[row][16], grid[row][12] = "#", "."
+    doc["grid"] = ["".join(r) for r in grid]
+    doc["name"] = "paper-moved"
+    return doc
+
+
+def test_a_layout_change_mid_walk_keeps_each_belief(bus: Bus) -> None:
+    """Half the walk on the paper layout, then a rack moves: the next estimates continue the
+    same track (seq and step go on) from the belief carried onto the new tables."""
+    t = tracker(bus, "so-lay")
+    s = bus.session
+    try:
+        publish_rows(s, ["mover"], range(0, 18))
+        want = [r for r in replay_records() if r["detected_t_s"] <= ROWS[17].pose.t_s]
+        key = K.worker_intent("mover")
+        wait_until("the first half", lambda: len(by_seq(bus.intents.items(key))) >= len(want))
+        first = by_seq(bus.intents.items(key))
+        replay_fields_equal(first, want)
+        loaded = stats(s, "so-lay")["models_loaded"]
+        doc = moved_layout()
+        s.put(K.layout("paper-moved"), json.dumps(doc).encode())
+        wait_until("the moved tables", lambda: ready(s, K, "paper-moved"), timeout_s=60)
+        s.put(K.layouts_active(), encode(ActiveLayout(layout_id="paper-moved")))
+        wait_until("the switch", lambda: stats(s, "so-lay")["models_loaded"] > loaded)
+        publish_rows(s, ["mover"], range(18, len(ROWS)))
+
+        # what must come: the last state, carried onto the moved layout, then the rest
+        moved = parse_layout_json(json.dumps(doc), "moved")
+        tables = build_policy_fast(moved.layout, moved.model)
+        tables = as_stored(tables, policy_key(moved.layout, moved.model), moved.model)
+        model = IntentModel(moved.layout, tables, moved.hmm, moved.tracking)
+        last = decode(IntentEstimate, json.dumps(first[-1]))
+        old_goals = load_layout(LAYOUT).layout.goal_ids
+        track = carry_track(track_from_state(last.track, len(old_goals)), old_goals, model)
+        rest: list[dict[str, Any]] = []
+        for row in ROWS[18:]:
+            track, ests, rejection = advance(model, track, row.pose)
+            assert rejection is None
+            rest += [estimate_record(model, e) for e in ests]
+        assert rest
+        total = len(first) + len(rest)
+        wait_until("the second half", lambda: len(by_seq(bus.intents.items(key))) >= total)
+        second = by_seq(bus.intents.items(key))[len(first) :]
+        assert [g["seq"] for g in second] == list(range(len(first) + 1, total + 1))
+        assert {g["layout_id"] for g in second} == {"paper-moved"}
+        for g, e in zip(second, rest, strict=True):
+            assert {k: g[k] for k in e} == e, f"step {e['step']} differs"
+        assert second[0]["step"] == first[-1]["step"] + 1  # the same track, not a new one
+    finally:
+        s.put(K.layouts_active(), encode(ActiveLayout(layout_id=LAYOUT_ID)))
+        assert t.stop() == 0, t.log()
+
+
+def test_a_site_prefix_keeps_sites_apart(bus: Bus) -> None:
+    """Services started with --site dc-9 live under site/dc-9/aislesight; the default root
+    sees none of it."""
+    site = KeySpace(root_for("dc-9"))
+    s = bus.session
+    cache = start_service(
+        "services.policy_cache", bus.endpoint, bus.log_dir, "--site", "dc-9",
+        "--cache-dir", str(bus.cache_dir / "dc-9"), "--layout", str(LAYOUT),
+    )  # fmt: skip
+    t = start_service("services.tracker", bus.endpoint, bus.log_dir, "--site", "dc-9")
+    site_intents = Collector(s, site.all_intents())
+    try:
+        wait_until("the site's tracker", lambda: tokens(s, site.all_services("tracker")))
+        wait_until("the site's tables", lambda: ready(s, site, LAYOUT_ID), timeout_s=60)
+        n_default = len(bus.intents.items())
+        for i in range(len(ROWS)):
+            p = ROWS[i].pose
+            body = encode(PoseSample(t_s=p.t_s, x_m=p.x_m, y_m=p.y_m, heading_rad=p.heading_rad))
+            s.put(site.worker_pose("s1"), body)
+        want = replay_records()
+        key = site.worker_intent("s1")
+        wait_until("the site's estimates", lambda: len(site_intents.items(key)) >= len(want))
+        replay_fields_equal(site_intents.items(key), want)
+        assert len(bus.intents.items()) == n_default  # nothing under the default root
+        ok, payload = get_one(s, site.layouts_active())
+        assert ok and json.loads(payload)["layout_id"] == LAYOUT_ID
+    finally:
+        site_intents.sub.undeclare()
+        assert t.stop() == 0, t.log()
+        assert cache.stop() == 0, cache.log()
+
+
+def test_the_trackers_answer_a_query_for_the_latest_estimates(bus: Bus) -> None:
+    t = tracker(bus, "so-q")
+    try:
+        publish_rows(bus.session, ["q1", "q2"], range(0, 8))
+        key = K.worker_intent("q1")
+        wait_until("q1's estimates", lambda: bus.intents.items(key))
+        time.sleep(0.3)
+        replies = {
+            str(r.ok.key_expr): json.loads(r.ok.payload.to_bytes())
+            for r in bus.session.get(K.all_intents(), timeout=2.0)
+            if r.ok is not None
+        }
+        for w in ("q1", "q2"):
+            last = [i for i in bus.intents.items(K.worker_intent(w)) if i["track"]["resumable"]]
+            assert replies[K.worker_intent(w)] == last[-1]
+        ok, payload = get_one(bus.session, K.worker_intent("q2"))
+        assert ok and json.loads(payload)["worker_id"] == "q2"
+    finally:
+        assert t.stop() == 0, t.log()

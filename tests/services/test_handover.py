@@ -1,0 +1,106 @@
+import math
+
+import pytest
+
+from services.tracker.handover import WorkerBuffer, newest_state, pending_poses, resume_track
+from shared.core.intent import IntentModel, Track, advance, new_track
+from shared.core.motion import Pose
+from shared.core.params import ModelParams
+from shared.core.policy import build_policy
+from shared.wire import TrackHandover, encode, intent_estimate, track_state
+from tests.helpers import layout_from_rows
+
+LAY = layout_from_rows(["......", ".##...", "......"], {"a": (5, 2), "b": (0, 0)})
+WALK = [
+    Pose(0.0, 0.5, 2.5, 0.0),
+    Pose(1.0, 2.5, 2.5, 0.0),  # two cells: two steps from one pose
+    Pose(2.0, 3.5, 2.5, 0.0),
+    Pose(3.0, 4.5, 2.5, 0.0),
+    Pose(4.0, 4.5, 1.5, -math.pi / 2),
+]
+
+
+@pytest.fixture(scope="module")
+def model() -> IntentModel:
+    return IntentModel(LAY, build_policy(LAY, ModelParams()))
+
+
+def published(model: IntentModel, poses: list[Pose]) -> tuple[list[bytes], Track, int]:
+    """What a tracker publishes for ``poses``: payloads, final track, last seq."""
+    track, out, seq = new_track(model), [], 0
+    for pose in poses:
+        track, ests, rejection = advance(model, track, pose)
+        assert rejection is None
+        for i, est in enumerate(ests):
+            seq += 1
+            msg = intent_estimate(
+                model, est, track, worker_id="w", layout_id="L", seq=seq,
+                resumable=i == len(ests) - 1,
+            )  # fmt: skip
+            out.append(encode(msg))
+    return out, track, seq
+
+
+def test_resumes_from_the_last_resumable_estimate(model: IntentModel) -> None:
+    payloads, track, seq = published(model, WALK[:2])
+    assert len(payloads) == 2  # the second pose revealed two steps (the first pose none)
+    buf = WorkerBuffer(8, 0.0)
+    buf.intents.append(payloads[0])  # the last step of pose 2 never arrived
+    assert newest_state(buf) is None  # a mid-pose state is not resumed from
+    buf.intents.append(payloads[1])
+    found = newest_state(buf)
+    assert found is not None and found.seq == seq and found.goal_ids == ("a", "b")
+    resumed = resume_track(found, model, "L")
+    assert resumed.motion == track.motion
+    assert resumed.belief.delta.tolist() == track.belief.delta.tolist()
+
+
+def test_a_handover_message_wins_when_it_is_at_least_as_new(model: IntentModel) -> None:
+    payloads, track, seq = published(model, WALK[:3])
+    _, earlier, _ = published(model, WALK[:2])
+    buf = WorkerBuffer(8, 0.0)
+    buf.intents.extend(payloads)
+    h = TrackHandover(
+        worker_id="w", layout_id="L", goal_ids=["a", "b"], seq=seq,
+        track=track_state(track), instance="t1",
+    )  # fmt: skip
+    buf.handover = encode(h)
+    found = newest_state(buf)
+    assert found is not None and found.state == h.track
+    older = h.model_copy(update={"seq": seq - 1, "track": track_state(earlier)})
+    buf.handover = encode(older)
+    found = newest_state(buf)
+    assert found is not None and found.seq == seq and found.state != older.track
+
+
+def test_pending_poses_are_those_after_the_state(model: IntentModel) -> None:
+    buf = WorkerBuffer(3, 0.0)
+    for t in (1.0, 2.0, 3.0, 4.0):
+        buf.poses.append(("k", f'{{"t_s": {t}, "x_m": 0, "y_m": 0}}'.encode()))
+    buf.poses.append(("k", b"{not json"))
+    assert [p for _, p in pending_poses(buf, None)][-1] == b"{not json"
+    assert len(pending_poses(buf, None)) == 3  # bounded
+    kept = pending_poses(buf, 3.0)
+    assert [p for _, p in kept] == [b'{"t_s": 4.0, "x_m": 0, "y_m": 0}', b"{not json"]
+    assert pending_poses(None, 1.0) == []
+
+
+def test_resuming_and_replaying_equals_tracking_without_a_break(model: IntentModel) -> None:
+    payloads, _, _ = published(model, WALK[:3])
+    whole, _, _ = published(model, WALK)
+    buf = WorkerBuffer(8, 0.0)
+    buf.intents.extend(payloads)
+    found = newest_state(buf)
+    assert found is not None
+    track = resume_track(found, model, "L")
+    seq, out = found.seq, []
+    for pose in WALK[3:]:
+        track, ests, _ = advance(model, track, pose)
+        for i, est in enumerate(ests):
+            seq += 1
+            msg = intent_estimate(
+                model, est, track, worker_id="w", layout_id="L", seq=seq,
+                resumable=i == len(ests) - 1,
+            )  # fmt: skip
+            out.append(encode(msg))
+    assert payloads + out == whole

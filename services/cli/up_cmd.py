@@ -114,6 +114,8 @@ def print_banner(keys: KeySpace, listen: str, children: dict[str, subprocess.Pop
     print("subscribe to:")
     print(f"  {keys.all_intents()}      intent estimates (IntentEstimate JSON)")
     print(f"  {keys.all_rejected()}    rejected inputs (Rejection JSON)")
+    print(f"  {keys.all_expired()}     tracks ended (WorkerExpired JSON)")
+    print(f"  {keys.all_tracked()}  liveliness: which tracker tracks whom")
     print(f"  {keys.all_policy_status()}     build status (PolicyStatus JSON)")
     print(f"  {keys.all_services()}       liveliness of the services")
     print(f"publish poses on {keys.all_poses()} (PoseSample JSON)", flush=True)

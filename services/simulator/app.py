@@ -103,6 +103,11 @@ def simulate(
         w.worker_id: session.declare_publisher(settings.keys.worker_pose(w.worker_id))
         for w in walkers
     }
+    # each simulated worker holds its `alive` token: trackers end its track when it stops
+    alive = [
+        session.liveliness().declare_token(settings.keys.worker_alive(w.worker_id))
+        for w in walkers
+    ]
     period = 1.0 / settings.rate_hz
     start, wall_start = time.monotonic(), time.time()
     tick, sent = start, 0
@@ -123,6 +128,8 @@ def simulate(
     finally:
         for pub in publishers.values():
             pub.undeclare()  # type: ignore[no-untyped-call]
+        for token in alive:
+            token.undeclare()  # type: ignore[no-untyped-call]
     return sent
 
 

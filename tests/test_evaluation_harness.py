@@ -78,6 +78,17 @@ def test_overrides_and_variants() -> None:
     assert apply_overrides(Settings(), {"vision_range_m": "none"}).model.vision_range_m is None
     with pytest.raises(ValueError, match="unknown setting"):
         apply_overrides(Settings(), {"nope": "1"})
+    ext = apply_overrides(
+        Settings(),
+        {
+            "stay_holds_belief": "true",
+            "observation_gain": "2",
+            "goal_stay": "0.7",
+            "goal_switch": "0.1",
+        },
+    )
+    assert ext.hmm.stay_holds_belief is True and ext.hmm.observation_gain == 2.0
+    assert ext.hmm.goal_switch == 0.1 and ext.hmm.goal_stay == 0.7
     v = parse_variants(["fov_deg=180"], ["wide:gamma=0.99,eps_r=2"])
     assert list(v) == ["custom", "wide"]
     assert v["wide"].model.fov_deg == 180 and v["wide"].model.eps_r == 2.0

@@ -137,6 +137,16 @@ def test_forward_filter_matches_the_hand_recursion() -> None:
     assert int(np.argmax(out[0, :2])) == 0
 
 
+def test_forward_filter_holds_skip_a_step_like_the_engine() -> None:
+    hp = HmmParams(stay_holds_belief=True)
+    obs = np.array([[0.9, 0.1], [0.5, 0.5], [0.8, 0.3]])
+    held = forward_filter(obs, hp, holds=[False, True, False])
+    assert held[1] == pytest.approx(held[0])  # the held step changes nothing
+    # ... and is neither evidence nor in the phi window: as if the walk were rows 0 and 2
+    assert held[2] == pytest.approx(forward_filter(obs[[0, 2]], hp)[1])
+    assert np.array_equal(forward_filter(obs, hp, holds=[False] * 3), forward_filter(obs, hp))
+
+
 def test_first_loses_first() -> None:
     p = np.array([[0.9, 0.1], [0.8, 0.2], [0.5, 0.5], [0.6, 0.4]])
     assert m.first_loses_first(p, 0, 1) == 1  # tie at row 2 is not first

@@ -27,6 +27,9 @@ def hidden_state_names(goal_ids: tuple[str, ...]) -> tuple[str, ...]:
 def transition_matrix(n_goals: int, p: HmmParams) -> FloatArray:
     """``(N+2, N+2)`` row-stochastic matrix generalising the paper's eq. (8).
 
+    With ``p.goal_switch > 0`` (an extension, 0 by default) each goal also moves to each other
+    goal with ``goal_switch / (N - 1)``; with a single goal that mass stays on the goal.
+
     >>> transition_matrix(3, HmmParams()).round(2)[3].tolist()
     [0.1, 0.1, 0.1, 0.65, 0.05]
     """
@@ -34,7 +37,14 @@ def transition_matrix(n_goals: int, p: HmmParams) -> FloatArray:
         raise ValueError(f"need at least one goal, got {n_goals}")
     n = n_goals
     t = np.zeros((n + 2, n + 2))
-    t[np.arange(n), np.arange(n)] = p.goal_stay
+    if p.goal_switch > 0.0:
+        if n > 1:
+            t[:n, :n] = p.goal_switch / (n - 1)
+            t[np.arange(n), np.arange(n)] = p.goal_stay
+        else:
+            t[0, 0] = p.goal_stay + p.goal_switch
+    else:
+        t[np.arange(n), np.arange(n)] = p.goal_stay
     t[:n, n] = p.goal_to_unknown
     t[n, :n] = p.unknown_to_goals / n
     t[n, n] = p.unknown_stay
@@ -67,6 +77,10 @@ def phi(recent: FloatArray | Sequence[FloatArray]) -> float:
 def emission_row(o: FloatArray, phi_value: float, p: HmmParams) -> FloatArray:
     """The paper's eq. (10): ``B'``, normalised to sum 1.
 
+    Two extensions, both neutral at their defaults: ``p.observation_gain`` scales ``O`` inside
+    the ``tanh`` of the goal entries, and ``p.emission_power`` raises the row to a power before
+    normalising.
+
     Args:
         o: ``(N,)`` current observation vector.
         phi_value: :func:`phi` of the recent observations.
@@ -75,12 +89,16 @@ def emission_row(o: FloatArray, phi_value: float, p: HmmParams) -> FloatArray:
         ``(N+2,)`` emission probabilities of each hidden state.
     """
     o = np.asarray(o, dtype=np.float64)
+    if p.observation_gain != 1.0:
+        o = o * p.observation_gain
     if phi_value > p.phi_threshold:
         row = np.concatenate([np.tanh(o), [np.tanh(p.unknown_emission_rational), 0.0]])
     else:
         row = np.concatenate(
             [np.tanh(o / 2.0), [np.tanh(p.unknown_emission_irrational), np.tanh(1.0 - phi_value)]]
         )
+    if p.emission_power != 1.0:
+        row = row**p.emission_power
     out: FloatArray = row / row.sum()
     return out
 

@@ -160,11 +160,36 @@ def observation_of(model: IntentModel, state: int, action: Action) -> Observatio
     return obs
 
 
+def hold_belief(
+    model: IntentModel, belief: Belief, o: FloatArray
+) -> tuple[Belief, float, FloatArray, npt.NDArray[np.int64]]:
+    """A step that is not evidence (``HmmParams.stay_holds_belief``): the same ``delta`` and
+    ``phi`` window, the step counted; the emission row is uniform and every state is its own
+    predecessor.
+
+    Returns:
+        ``(belief, phi, emission, backpointer)`` like :func:`update_belief`; ``phi`` is that of
+        the window with ``o`` appended (for display only; the window is not changed).
+    """
+    n = belief.delta.shape[0]
+    phi_value = phi((*belief.recent, o)[-model.hmm.window :])
+    return (
+        Belief(delta=belief.delta.copy(), recent=belief.recent, step=belief.step + 1),
+        phi_value,
+        np.full(n, 1.0 / n),
+        np.arange(n, dtype=np.int64),
+    )
+
+
 def apply_step(model: IntentModel, belief: Belief, motion_step: Step) -> tuple[Belief, Estimate]:
-    """Observe one recognised action and update the belief."""
+    """Observe one recognised action and update the belief (a ``stay`` leaves it unchanged
+    when ``model.hmm.stay_holds_belief`` is set)."""
     state = model.layout.state_of(*motion_step.cell, motion_step.heading)
     obs = observation_of(model, state, motion_step.action)
-    new_belief, phi_value, emission, back = update_belief(model, belief, obs.o)
+    if model.hmm.stay_holds_belief and motion_step.action is Action.STAY:
+        new_belief, phi_value, emission, back = hold_belief(model, belief, obs.o)
+    else:
+        new_belief, phi_value, emission, back = update_belief(model, belief, obs.o)
     names = model.state_names
     return new_belief, Estimate(
         step=new_belief.step,

@@ -73,6 +73,17 @@ class HmmParams:
         phi_threshold: phi above which the agent is taken as goal-directed (paper: 0.5).
         unknown_emission_rational: tanh argument of the unknown state when phi > threshold (0.55).
         unknown_emission_irrational: tanh argument of the unknown state otherwise (0.1).
+        goal_switch: Extension, off by default: total P(goal -> another goal), split evenly
+            over the other ``N - 1`` goals (the paper allows a change of goal only through
+            ``unknown``). The goal row must still sum to 1: ``goal_stay + goal_to_unknown +
+            goal_switch = 1``. With one goal it is added to ``goal_stay``.
+        observation_gain: Extension (1 = the paper): the goal entries of the emission row are
+            ``tanh(gain * O)`` (``tanh(gain * O / 2)`` below the threshold), a sharper (> 1) or
+            softer (< 1) response to the observation vector.
+        emission_power: Extension (1 = the paper): the emission row is raised to this power
+            before normalising (a tempered likelihood: > 1 sharper, < 1 softer).
+        stay_holds_belief: Extension (off = the paper): a ``stay`` action is not evidence; the
+            belief, the ``phi`` window and the step's probabilities stay as they were.
     """
 
     goal_stay: float = 0.8
@@ -86,10 +97,14 @@ class HmmParams:
     phi_threshold: float = 0.5
     unknown_emission_rational: float = 0.55
     unknown_emission_irrational: float = 0.1
+    goal_switch: float = 0.0
+    observation_gain: float = 1.0
+    emission_power: float = 1.0
+    stay_holds_belief: bool = False
 
     def __post_init__(self) -> None:
         rows = {
-            "goal": self.goal_stay + self.goal_to_unknown,
+            "goal": self.goal_stay + self.goal_to_unknown + self.goal_switch,
             "unknown": self.unknown_stay + self.unknown_to_goals + self.unknown_to_irrational,
             "irrational": self.irrational_stay + self.irrational_to_unknown,
         }
@@ -98,6 +113,12 @@ class HmmParams:
                 raise ValueError(f"HMM transitions out of {name!r} sum to {total}, not 1")
         if self.window < 1:
             raise ValueError(f"window must be >= 1, got {self.window}")
+        if not 0.0 <= self.goal_switch <= 1.0:
+            raise ValueError(f"goal_switch must be in [0, 1], got {self.goal_switch}")
+        if not self.observation_gain > 0.0:
+            raise ValueError(f"observation_gain must be positive, got {self.observation_gain}")
+        if not self.emission_power > 0.0:
+            raise ValueError(f"emission_power must be positive, got {self.emission_power}")
 
 
 @dataclass(frozen=True)

@@ -58,12 +58,18 @@ def cost_based_probabilities(
     return out
 
 
-def forward_filter(observations: npt.ArrayLike, hmm: HmmParams | None = None) -> FloatArray:
+def forward_filter(
+    observations: npt.ArrayLike,
+    hmm: HmmParams | None = None,
+    holds: Sequence[bool] | None = None,
+) -> FloatArray:
     """Normalised forward probabilities of the desire HMM over a walk's observations.
 
     Args:
         observations: ``(T, N)`` observation vectors ``O`` of each step (the engine's).
         hmm: HMM constants (default: the paper's).
+        holds: ``(T,)`` steps that are not evidence (the engine's ``stay`` actions under
+            ``HmmParams.stay_holds_belief``): ``alpha`` and the ``phi`` window are kept.
 
     Returns:
         ``(T, N+2)`` filtered probabilities ``alpha_t``, each row summing to 1.
@@ -74,8 +80,13 @@ def forward_filter(observations: npt.ArrayLike, hmm: HmmParams | None = None) ->
     t = transition_matrix(n_goals, p)
     alpha = initial_delta(n_goals)
     out = np.zeros((n_steps, n_goals + 2))
+    used: list[int] = []
     for i in range(n_steps):
-        recent = obs[max(0, i + 1 - p.window) : i + 1]
+        if holds is not None and holds[i]:
+            out[i] = alpha
+            continue
+        used.append(i)
+        recent = obs[used[-p.window :]]
         b = emission_row(obs[i], phi(recent), p)
         a = (alpha @ t) * b
         total = a.sum()

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from shared.core.actions import Action
 from shared.core.intent import IntentModel, advance, new_track
 from shared.core.layout import Layout
 from shared.core.motion import Pose
@@ -203,7 +204,7 @@ def run_walk(
     n = len(layout.goals)
     track = new_track(model)
     rejections: Counter[str] = Counter()
-    viterbi, obs, cells, detected = [], [], [], []
+    viterbi, obs, cells, detected, holds = [], [], [], [], []
     index = layout.cell_index
     start = -1
     for pose in walk.poses:
@@ -218,9 +219,10 @@ def run_walk(
             obs.append(est.observation)
             cells.append(int(index[est.motion.next_cell[1], est.motion.next_cell[0]]))
             detected.append(est.motion.detected_t_s)
+            holds.append(model.hmm.stay_holds_belief and est.motion.action is Action.STAY)
     empty = np.zeros((0, n + 2))
     v = np.array(viterbi) if viterbi else empty
-    f = forward_filter(np.array(obs), model.hmm) if obs else empty
+    f = forward_filter(np.array(obs), model.hmm, holds) if obs else empty
     switch_row = None
     if walk.switch_pose is not None:
         t_switch = walk.poses[walk.switch_pose].t_s

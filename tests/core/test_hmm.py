@@ -93,3 +93,67 @@ def test_viterbi_path_backtracks() -> None:
     assert len(path) == 6
     assert path[-1] == 1 and path[0] in (0, 2)
     assert viterbi_path([], delta) == []
+
+
+# Named extensions (all off by default; see docs/model.md, "Extensions").
+
+
+def test_goal_switch_moves_mass_directly_between_goals() -> None:
+    p = HmmParams(goal_stay=0.7, goal_to_unknown=0.2, goal_switch=0.1)
+    t = transition_matrix(3, p)
+    assert np.allclose(t.sum(axis=1), 1.0)
+    assert t[0].tolist() == pytest.approx([0.7, 0.05, 0.05, 0.2, 0.0])
+    assert np.allclose(t[3:], PAPER_T[3:])  # unknown and irrational rows untouched
+    assert transition_matrix(1, p)[0].tolist() == pytest.approx([0.8, 0.2, 0.0])
+    default = transition_matrix(3, HmmParams(goal_switch=0.0))
+    assert np.array_equal(default[:3, :3], 0.8 * np.eye(3))  # no goal-to-goal mass at all
+    assert np.allclose(default, PAPER_T)
+
+
+def test_goal_switch_shortens_a_change_of_mind() -> None:
+    # All mass on goal 0; the observations then favour goal 1 only. Count the steps until
+    # goal 1 leads, with the paper's chain (via unknown) and with a direct switch.
+    def steps_until_goal1_leads(p: HmmParams) -> int:
+        t = transition_matrix(2, p)
+        delta = np.array([1.0, 0.0, 0.0, 0.0])
+        for k in range(1, 50):
+            delta = viterbi_step(delta, t, emission_row(np.array([0.1, 1.0]), 1.0, p)).delta
+            if delta[1] > delta[0]:
+                return k
+        return 50
+
+    paper = steps_until_goal1_leads(HmmParams())
+    direct = steps_until_goal1_leads(HmmParams(goal_stay=0.6, goal_to_unknown=0.2, goal_switch=0.2))
+    assert direct < paper
+
+
+def test_goal_rows_must_still_sum_to_one() -> None:
+    with pytest.raises(ValueError, match="'goal'"):
+        HmmParams(goal_switch=0.1)  # 0.8 + 0.2 + 0.1
+    with pytest.raises(ValueError, match="observation_gain"):
+        HmmParams(observation_gain=0.0)
+    with pytest.raises(ValueError, match="emission_power"):
+        HmmParams(emission_power=-1.0)
+
+
+def test_observation_gain_scales_o_inside_the_tanh() -> None:
+    o = np.array([1.0, 0.25])
+    p = HmmParams(observation_gain=2.0)
+    hi = np.array([np.tanh(2.0), np.tanh(0.5), np.tanh(0.55), 0.0])
+    assert emission_row(o, 0.9, p) == pytest.approx(hi / hi.sum())
+    lo = np.array([np.tanh(1.0), np.tanh(0.25), np.tanh(0.1), np.tanh(1 - 0.3)])
+    assert emission_row(o, 0.3, p) == pytest.approx(lo / lo.sum())
+    assert np.array_equal(
+        emission_row(o, 0.9, HmmParams(observation_gain=1.0)), emission_row(o, 0.9, HmmParams())
+    )
+
+
+def test_emission_power_tempers_the_row() -> None:
+    o = np.array([1.0, 0.25])
+    base = np.array([np.tanh(1.0), np.tanh(0.25), np.tanh(0.55), 0.0])
+    sharp = emission_row(o, 0.9, HmmParams(emission_power=2.0))
+    assert sharp == pytest.approx(base**2 / (base**2).sum())
+    soft = emission_row(o, 0.9, HmmParams(emission_power=0.5))
+    ratio = emission_row(o, 0.9, HmmParams())[0] / emission_row(o, 0.9, HmmParams())[1]
+    assert sharp[0] / sharp[1] == pytest.approx(ratio**2)
+    assert soft[0] / soft[1] == pytest.approx(ratio**0.5)

@@ -3,7 +3,7 @@ import pytest
 
 from shared.core.intent import IntentModel, advance, new_track
 from shared.core.motion import Pose
-from shared.core.params import ModelParams
+from shared.core.params import HmmParams, ModelParams
 from shared.core.policy import build_policy
 from tests.helpers import layout_from_rows
 
@@ -61,3 +61,36 @@ def test_estimates_are_deterministic(model: IntentModel) -> None:
         return out
 
     assert all(np.array_equal(a, b) for a, b in zip(run(), run(), strict=True))
+
+
+def _pause_walk() -> list[Pose]:
+    # east two cells, stand 3 s (three stays), east one more cell
+    xs = [0.5, 1.5, 2.5, 2.5, 2.5, 2.5, 3.5]
+    return [Pose(float(i), x, 2.5, 0.0) for i, x in enumerate(xs)]
+
+
+def _run(model: IntentModel) -> list[tuple[str, np.ndarray]]:
+    track = new_track(model)
+    out = []
+    for pose in _pause_walk():
+        track, est, _ = advance(model, track, pose)
+        out += [(e.motion.action.wire_name, e.probabilities) for e in est]
+    return out
+
+
+def test_stay_holds_belief_makes_a_pause_no_evidence(model: IntentModel) -> None:
+    held = IntentModel(model.layout, model.tables, HmmParams(stay_holds_belief=True))
+    paper, hold = _run(model), _run(held)
+    actions = ["right", "right", "stay", "stay", "stay", "right"]
+    assert [a for a, _ in paper] == [a for a, _ in hold] == actions
+    for (_, p), (_, h) in zip(paper[:2], hold[:2], strict=True):
+        assert np.array_equal(p, h)  # identical before the pause
+    for _, h in hold[2:5]:
+        assert np.array_equal(h, hold[1][1])  # the pause changes nothing
+    assert not np.allclose(paper[4][1], paper[1][1])  # in the paper's model it does
+    track = new_track(held)
+    for pose in _pause_walk()[:6]:
+        track, est, _ = advance(held, track, pose)
+    assert track.belief.step == 5 and len(track.belief.recent) == 2  # stays not in the window
+    assert est[-1].emission == pytest.approx(np.full(4, 0.25))
+    assert est[-1].backpointer.tolist() == [0, 1, 2, 3]

@@ -86,21 +86,16 @@ class Stack:
         self.cache = tempfile.mkdtemp(prefix="aislesight-bench-")
         py = [sys.executable]
         common = ["--zenoh-connect", self.endpoint]
+        cache_args = ["--cache-dir", self.cache, "--layout", str(LAYOUT)]
         self.procs: list[subprocess.Popen[bytes]] = [
             self._start([*py, "-m", "services.cli", "router", "--zenoh-listen", self.endpoint]),
-            self._start(
-                [*py, "-m", "services.policy_cache", "--cache-dir", self.cache]
-                + ["--layout", str(LAYOUT), *common]
-            ),
+            self._start([*py, "-m", "services.policy_cache", *cache_args, *common]),
         ]
         for i in range(trackers):
             runner = ["-m", "cProfile", "-o", profile] if profile and i == 0 else []
-            self.procs.append(
-                self._start(
-                    [*py, *runner, "-m", "services.tracker", "--instance", f"bench-t{i}"]
-                    + ["--stats-period-s", str(STATS_PERIOD_S), *common]
-                )
-            )
+            flags = ["-m", "services.tracker", "--instance", f"bench-t{i}"]
+            flags += ["--stats-period-s", str(STATS_PERIOD_S)]
+            self.procs.append(self._start([*py, *runner, *flags, *common]))
 
     @staticmethod
     def _start(cmd: list[str]) -> subprocess.Popen[bytes]:
@@ -123,8 +118,7 @@ class Watch:
 
     def __init__(self, session: zenoh.Session) -> None:
         self.lock = threading.Lock()
-        self.sent: dict[tuple[str, float], float] = {}
-        self.latencies: list[float] = []
+        self.arrivals: list[tuple[float, bytes]] = []
         self.estimates = 0
         self.counters: dict[str, list[tuple[float, dict[str, int]]]] = {}
         self.subs = [
@@ -133,13 +127,19 @@ class Watch:
         ]
 
     def on_intent(self, sample: zenoh.Sample) -> None:
-        now = time.perf_counter()
-        rec = json.loads(bytes(sample.payload))
-        with self.lock:
-            self.estimates += 1
-            t0 = self.sent.get((rec["worker_id"], rec["detected_t_s"]))
-        if t0 is not None and rec["t_s"] != rec["detected_t_s"]:
-            self.latencies.append(now - t0)
+        # as little as possible here: the samples are parsed after the run
+        self.arrivals.append((time.perf_counter(), sample.payload.to_bytes()))
+        self.estimates += 1
+
+    def latencies_s(self, sent: dict[tuple[str, float], float]) -> list[float]:
+        """pose -> estimate latency of every estimate a pose in ``sent`` revealed."""
+        out = []
+        for arrived, payload in list(self.arrivals):
+            rec = json.loads(payload)
+            t0 = sent.get((rec["worker_id"], rec["detected_t_s"]))
+            if t0 is not None and rec["t_s"] != rec["detected_t_s"]:
+                out.append(arrived - t0)
+        return out
 
     def on_stats(self, sample: zenoh.Sample) -> None:
         rec = json.loads(bytes(sample.payload))
@@ -208,70 +208,112 @@ def warm_up(session: zenoh.Session, watch: Watch) -> None:
         raise SystemExit("no estimate within 120 s: is the stack running?")
 
 
-def latency_phase(session: zenoh.Session, watch: Watch, args: argparse.Namespace) -> dict[str, Any]:
-    rows = paper_rows()
-    ticks = int(args.seconds * args.rate_hz)
-    walks = {f"w{i}": walk(rows, args.rate_hz, ticks, i) for i in range(args.workers)}
-    pubs = {w: session.declare_publisher(KEYS.worker_pose(w)) for w in walks}
-    period = 1.0 / args.rate_hz
-    start = time.perf_counter()
-    n_sent = 0
-    for tick in range(ticks):
-        t_s = round(tick * period, 6)
-        for i, (wid, pub) in enumerate(pubs.items()):
-            lag = start + (tick + i / len(pubs)) * period - time.perf_counter()
-            if lag > 0:
-                time.sleep(lag)
-            with watch.lock:
-                watch.sent[(wid, t_s)] = time.perf_counter()
-            pub.put(walks[wid][tick])
-            n_sent += 1
-    elapsed = time.perf_counter() - start
+def latency_phase(watch: Watch, endpoint: str, args: argparse.Namespace) -> dict[str, Any]:
+    """Publish from a separate process (so that this one only receives), then match."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "sent.json"
+        cmd = [sys.executable, __file__, "--publish", str(out), "--endpoint", endpoint]
+        cmd += ["--workers", str(args.workers), "--rate-hz", str(args.rate_hz)]
+        cmd += ["--seconds", str(args.seconds)]
+        subprocess.run(cmd, cwd=ROOT, check=True)
+        rec = json.loads(out.read_text())
     time.sleep(2.0)
-    for pub in pubs.values():
-        pub.undeclare()
-    with watch.lock:
-        lat = np.array(watch.latencies) * 1000
-    return {"sent": n_sent, "elapsed": elapsed, "lat": lat}
+    sent = {(w, t): t0 for w, t, t0 in rec["sent"]}
+    lat = np.array(watch.latencies_s(sent)) * 1000
+    return {"sent": len(sent), "elapsed": rec["elapsed"], "lat": lat}
 
 
-def throughput_phase(
-    session: zenoh.Session, watch: Watch, args: argparse.Namespace
-) -> dict[str, Any]:
-    rows = paper_rows()
-    per_worker = int((len(rows) - 1) * 10)
-    walks = [walk(rows, 10.0, per_worker, 1000 + i) for i in range(args.burst_workers)]
-    keys = [KEYS.worker_pose(f"b{i}") for i in range(args.burst_workers)]
-    pubs = [
-        session.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK) for k in keys
-    ]
+def publish_paced(endpoint: str, args: argparse.Namespace, out: Path) -> None:
+    """The publisher process of the latency phase: W workers at the rate, spread evenly over
+    each period; writes ``(worker, t_s, perf_counter at put)`` of every pose to ``out``
+    (``perf_counter`` is the system-wide monotonic clock, comparable across processes)."""
+    session = open_session([endpoint], threading.Event())
+    assert session is not None
+    try:
+        rows = paper_rows()
+        ticks = int(args.seconds * args.rate_hz)
+        walks = {f"w{i}": walk(rows, args.rate_hz, ticks, i) for i in range(args.workers)}
+        pubs = {w: session.declare_publisher(KEYS.worker_pose(w)) for w in walks}
+        period = 1.0 / args.rate_hz
+        sent: list[tuple[str, float, float]] = []
+        time.sleep(0.5)
+        start = time.perf_counter()
+        for tick in range(ticks):
+            t_s = round(tick * period, 6)
+            for i, (wid, pub) in enumerate(pubs.items()):
+                lag = start + (tick + i / len(pubs)) * period - time.perf_counter()
+                if lag > 0:
+                    time.sleep(lag)
+                sent.append((wid, t_s, time.perf_counter()))
+                pub.put(walks[wid][tick])
+        elapsed = time.perf_counter() - start
+        for pub in pubs.values():
+            pub.undeclare()  # type: ignore[no-untyped-call]
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+    out.write_text(json.dumps({"sent": sent, "elapsed": elapsed}))
+
+
+def throughput_phase(watch: Watch, endpoint: str, args: argparse.Namespace) -> dict[str, Any]:
+    """A burst from a separate process; the tracker's rate from its own counters."""
+    per_worker = int((len(paper_rows()) - 1) * 10)
+    n = per_worker * args.burst_workers
     before = watch.received()
-    time.sleep(1.0)
-    start = time.perf_counter()
-    n = 0
-    for tick in range(per_worker):
-        for pub, poses in zip(pubs, walks, strict=True):
-            pub.put(poses[tick])
-            n += 1
-    sent_s = time.perf_counter() - start
-    target = before + n
-    deadline = time.perf_counter() + 120
-    while watch.received() < target and time.perf_counter() < deadline:
-        time.sleep(0.05)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "burst.json"
+        cmd = [sys.executable, __file__, "--publish-burst", str(out), "--endpoint", endpoint]
+        cmd += ["--burst-workers", str(args.burst_workers)]
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.PIPE)
+        target = before + n
+        deadline = time.perf_counter() + 180
+        while watch.received() < target and time.perf_counter() < deadline:
+            time.sleep(0.05)
+        assert proc.stdin is not None
+        proc.stdin.close()  # the publisher keeps its session open until everything arrived
+        proc.wait(timeout=60)
+        rec = json.loads(out.read_text())
     time.sleep(2 * STATS_PERIOD_S)
-    hist = [(t, c) for t, c in watch.history() if t >= start]
-    for pub in pubs:
-        pub.undeclare()
-    # the tracker's own rate: between the first and the last counter message of the burst
-    busy = [(t, c) for t, c in hist if before < c < target] or hist
+    hist = [(t, c) for t, c in watch.history() if c > before]
+    # the tracker's own rate: from its first counters of the burst to the first that show
+    # the whole burst (or the last ones, if it never got there)
+    done = [i for i, (_, c) in enumerate(hist) if c >= target]
+    busy = hist[: done[0] + 1] if done else hist
     (t0, c0), (t1, c1) = busy[0], busy[-1]
     rate = (c1 - c0) / (t1 - t0) if t1 > t0 else float("nan")
     return {
         "sent": n,
-        "sent_rate": n / sent_s,
+        "sent_rate": rec["rate"],
         "received": watch.received() - before,
         "rate": rate,
     }
+
+
+def publish_burst(endpoint: str, args: argparse.Namespace, out: Path) -> None:
+    """The publisher process of the throughput phase: every pose, as fast as possible, with
+    congestion control ``block`` (nothing dropped on the way)."""
+    session = open_session([endpoint], threading.Event())
+    assert session is not None
+    try:
+        rows = paper_rows()
+        per_worker = int((len(rows) - 1) * 10)
+        walks = [walk(rows, 10.0, per_worker, 1000 + i) for i in range(args.burst_workers)]
+        block = zenoh.CongestionControl.BLOCK
+        pubs = [
+            session.declare_publisher(KEYS.worker_pose(f"b{i}"), congestion_control=block)
+            for i in range(args.burst_workers)
+        ]
+        time.sleep(0.5)
+        start = time.perf_counter()
+        for tick in range(per_worker):
+            for pub, poses in zip(pubs, walks, strict=True):
+                pub.put(poses[tick])
+        rate = per_worker * len(pubs) / (time.perf_counter() - start)
+        sys.stdin.read()  # until the bench has seen everything arrive (or given up)
+        for pub in pubs:
+            pub.undeclare()  # type: ignore[no-untyped-call]
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+    out.write_text(json.dumps({"rate": rate}))
 
 
 def main() -> None:
@@ -282,24 +324,33 @@ def main() -> None:
     parser.add_argument("--burst-workers", type=int, default=200)
     parser.add_argument("--trackers", type=int, default=1)
     parser.add_argument("--profile", help="run the first tracker under cProfile, stats to FILE")
+    parser.add_argument("--publish", type=Path, help=argparse.SUPPRESS)  # internal: publisher
+    parser.add_argument("--publish-burst", type=Path, help=argparse.SUPPRESS)
+    parser.add_argument("--endpoint", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.publish is not None:
+        publish_paced(args.endpoint, args, args.publish)
+        return
+    if args.publish_burst is not None:
+        publish_burst(args.endpoint, args, args.publish_burst)
+        return
     stack = Stack(args.trackers, args.profile)
     try:
         session = open_session([stack.endpoint], threading.Event())
         assert session is not None
         try:
-            report(session, args)
+            report(session, stack.endpoint, args)
         finally:
             session.close()  # type: ignore[no-untyped-call]
     finally:
         stack.stop()
 
 
-def report(session: zenoh.Session, args: argparse.Namespace) -> None:
+def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> None:
     watch = Watch(session)
     warm_up(session, watch)
-    lat = latency_phase(session, watch, args)
-    thr = throughput_phase(session, watch, args)
+    lat = latency_phase(watch, endpoint, args)
+    thr = throughput_phase(watch, endpoint, args)
     watch.close()
     raw_ms = np.array(raw_latency(session)) * 1000
     print(f"trackers: {args.trackers}")

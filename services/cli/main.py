@@ -6,7 +6,15 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from services.cli import evaluate_cmd, layout_cmd, policy_cmd, replay, router_cmd, simulate_cmd, up_cmd
+from services.cli import (
+    evaluate_cmd,
+    layout_cmd,
+    policy_cmd,
+    replay,
+    router_cmd,
+    simulate_cmd,
+    up_cmd,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

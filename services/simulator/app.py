@@ -105,8 +105,7 @@ def simulate(
     }
     # each simulated worker holds its `alive` token: trackers end its track when it stops
     alive = [
-        session.liveliness().declare_token(settings.keys.worker_alive(w.worker_id))
-        for w in walkers
+        session.liveliness().declare_token(settings.keys.worker_alive(w.worker_id)) for w in walkers
     ]
     period = 1.0 / settings.rate_hz
     start, wall_start = time.monotonic(), time.time()

@@ -60,17 +60,24 @@ log = logging.getLogger("aislesight.tracker")
 SERVICE = "tracker"
 JSON = "application/json"
 IDLE_WAIT_MIN_S = 0.0002
-IDLE_WAIT_MAX_S = 0.005
+IDLE_WAIT_MAX_S = 0.001
 """The loop sleeps when idle: briefly after work (low latency), longer as it stays idle."""
 POSE_BATCH = 256
+TOKENS_PER_ITERATION = 8
 SWEEP_PERIOD_S = 0.5
 
 
 class TrackerService:
     """Per-worker tracks on the active layout's model, and the serving loop."""
 
-    def __init__(self, session: zenoh.Session, settings: Settings) -> None:
+    def __init__(
+        self, session: zenoh.Session, settings: Settings, presence: zenoh.Session | None = None
+    ) -> None:
         self.session = session
+        # worker liveliness (tracked tokens, ``alive`` tokens) lives on a session of its own:
+        # a zenoh session that knows thousands of liveliness tokens receives data ~60x slower
+        # (measured with eclipse-zenoh 1.10: 5,000 instead of 320,000 samples/s)
+        self.presence = presence or session
         self.settings = settings
         self.keys = settings.keys
         self.fetcher = Fetcher(session, settings.keys, settings.fetch_timeout_s)
@@ -88,6 +95,7 @@ class TrackerService:
         self.last_seen: dict[str, float] = {}
         self.latest: dict[str, bytes] = {}  # last resumable estimate of each tracked worker
         self.tokens: dict[str, Any] = {}  # tracked-worker liveliness tokens
+        self.tokens_due: dict[str, None] = {}  # tracked workers whose token is not declared yet
         self.others: dict[str, WorkerBuffer] = {}
         self.acquiring: dict[str, float] = {}
         self.held: deque[tuple[str, str, PoseSample, bytes]] = deque()
@@ -234,9 +242,7 @@ class TrackerService:
                 self.counters["workers_resumed"] += 1
         self.tracks[worker] = track
         self.last_seen.setdefault(worker, time.monotonic())
-        self.tokens[worker] = self.session.liveliness().declare_token(
-            self.keys.worker_tracked(worker, self.settings.instance)
-        )
+        self.tokens_due[worker] = None  # declared off the pose path (see declare_tokens)
         for key, payload in pending_poses(buf, after_t_s):
             self.counters["poses_replayed"] += 1
             self.handle(worker, key, payload)
@@ -288,7 +294,22 @@ class TrackerService:
         self.counters[f"workers_expired_{reason}"] += 1
         log.info("expired %s (%s, idle %.1f s)", worker, reason, idle)
 
+    def declare_tokens(self, limit: int) -> bool:
+        """Declare up to ``limit`` pending tracked-worker tokens; True if any was declared.
+        (A declaration takes tens of microseconds: after a restart or a fail-over hundreds are
+        due at once, and poses come first.)"""
+        done = 0
+        while self.tokens_due and done < limit:
+            worker = next(iter(self.tokens_due))
+            del self.tokens_due[worker]
+            self.tokens[worker] = self.presence.liveliness().declare_token(
+                self.keys.worker_tracked(worker, self.settings.instance)
+            )
+            done += 1
+        return done > 0
+
     def drop_token(self, worker: str) -> None:
+        self.tokens_due.pop(worker, None)
         token = self.tokens.pop(worker, None)
         if token is not None:
             token.undeclare()
@@ -531,7 +552,7 @@ class TrackerService:
         members = s.liveliness().declare_subscriber(
             keys.all_services(SERVICE), zenoh.handlers.FifoChannel(256), history=True
         )
-        alive = s.liveliness().declare_subscriber(
+        alive = self.presence.liveliness().declare_subscriber(
             keys.all_alive(), zenoh.handlers.FifoChannel(1024)
         )
         fetch_thread = threading.Thread(target=self.fetcher.run, args=(stop,), name="fetch")
@@ -586,6 +607,8 @@ class TrackerService:
                 if now >= next_stats:
                     next_stats = now + self.settings.stats_period_s
                     self.safely(self.publish_stats)
+                if self.tokens_due and self.declare_tokens(TOKENS_PER_ITERATION):
+                    busy = True
                 if busy:
                     idle_wait = IDLE_WAIT_MIN_S
                 else:
@@ -625,7 +648,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if session is None:
         return 0
     try:
-        TrackerService(session, settings).run(stop)
+        presence = open_session(settings.connect, stop)
+        if presence is None:
+            return 0
+        try:
+            TrackerService(session, settings, presence).run(stop)
+        finally:
+            presence.close()  # type: ignore[no-untyped-call]
     finally:
         session.close()  # type: ignore[no-untyped-call]
     return 0

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from shared.core.actions import MOVE_DELTAS, MOVES, Action
 from shared.core.layout import N_HEADINGS, Layout
@@ -291,26 +291,25 @@ def ingest_pose(
             ref_x, ref_y = pose.x_m, pose.y_m
     else:
         ref_x, ref_y = pose.x_m, pose.y_m
-    moved = replace(
-        st, last_t_s=pose.t_s, last_x_m=pose.x_m, last_y_m=pose.y_m, ref_x_m=ref_x, ref_y_m=ref_y
-    )
+    t, x, y = pose.t_s, pose.x_m, pose.y_m
+    # one constructor call per outcome (no dataclasses.replace: this runs for every pose)
     if st.cell is None or st.heading is None:
         cell = (
-            pose_cell(layout, pose.x_m, pose.y_m)
+            pose_cell(layout, x, y)
             if st.cell is None
             else _hysteresis_cell(layout, p, st.cell, pose)
         )
-        k = None if heading is None else nearest_heading(heading)
-        return replace(moved, cell=cell, heading=k, since_t_s=pose.t_s), [], None
+        k0 = None if heading is None else nearest_heading(heading)
+        return MotionState(cell, k0, t, t, x, y, ref_x, ref_y), [], None
     cell = _hysteresis_cell(layout, p, st.cell, pose)
     k = st.heading if heading is None else _hysteresis_heading(p, st.heading, heading)
     if (cell, k) == (st.cell, st.heading):
-        steps, since = _stay_steps(p, st, pose.t_s)
-        return replace(moved, since_t_s=since), steps, None
+        steps, since = _stay_steps(p, st, t)
+        return MotionState(st.cell, st.heading, since, t, x, y, ref_x, ref_y), steps, None
     assert st.last_t_s is not None
-    reach_m = p.max_speed_mps * (pose.t_s - st.last_t_s) + layout.cell_size_m
+    reach_m = p.max_speed_mps * (t - st.last_t_s) + layout.cell_size_m
     max_len = 2 * math.ceil(reach_m / layout.cell_size_m) + 2
-    steps_or_none = _steps_for_change(layout, st, cell, k, pose.t_s, max_len)
+    steps_or_none = _steps_for_change(layout, st, cell, k, t, max_len)
     if steps_or_none is None:
         return (
             st,
@@ -321,4 +320,4 @@ def ingest_pose(
                 "through free cells",
             ),
         )
-    return replace(moved, cell=cell, heading=k, since_t_s=pose.t_s), steps_or_none, None
+    return MotionState(cell, k, t, t, x, y, ref_x, ref_y), steps_or_none, None

@@ -149,15 +149,16 @@ class Watch:
             )
 
     def received(self) -> int:
-        """Poses the trackers have taken off their queues so far (latest counters)."""
+        """Poses the trackers have handled so far (each pose by the tracker of its worker;
+        latest counters)."""
         with self.lock:
-            return sum(h[-1][1].get("poses_received", 0) for h in self.counters.values() if h)
+            return sum(h[-1][1].get("poses_handled", 0) for h in self.counters.values() if h)
 
     def history(self) -> list[tuple[float, int]]:
-        """``(time, poses received by all trackers)`` at every stats message."""
+        """``(time, poses handled by all trackers)`` at every stats message."""
         with self.lock:
             events = sorted(
-                (t, inst, c.get("poses_received", 0))
+                (t, inst, c.get("poses_handled", 0))
                 for inst, h in self.counters.items()
                 for t, c in h
             )

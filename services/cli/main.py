@@ -12,6 +12,7 @@ from services.cli import (
     policy_cmd,
     replay,
     router_cmd,
+    service_cmd,
     simulate_cmd,
     up_cmd,
 )
@@ -30,12 +31,16 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate_cmd.add_parser(sub)
     up_cmd.add_parser(sub)
     router_cmd.add_parser(sub)
+    service_cmd.add_parsers(sub)
     simulate_cmd.add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the process exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in service_cmd.SERVICES:
+        return service_cmd.run_service(argv[0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

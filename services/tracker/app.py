@@ -149,6 +149,7 @@ class TrackerService:
 
     def handle(self, worker: str, key: str, payload: bytes) -> None:
         """Decode one pose of a worker this tracker tracks, then track (or hold) or reject."""
+        self.counters["poses_handled"] += 1
         try:
             pose = decode_pose(payload)
         except WireError as exc:
@@ -198,6 +199,9 @@ class TrackerService:
             return
         self.counters["poses_accepted"] += 1
         belief = track.belief
+        if not steps:
+            self.tracks[worker] = Track(motion=motion, belief=belief)
+            return
         out_key = self.keys.worker_intent(worker)
         last = len(steps) - 1
         for i, step in enumerate(steps):

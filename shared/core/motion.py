@@ -121,13 +121,13 @@ def nearest_heading(heading_rad: float) -> int:
 
 
 def _check_pose(layout: Layout, p: TrackingParams, st: MotionState, pose: Pose) -> Rejection | None:
-    values = (pose.t_s, pose.x_m, pose.y_m)
-    if not all(math.isfinite(v) for v in values) or (
-        pose.heading_rad is not None and not math.isfinite(pose.heading_rad)
+    isfinite = math.isfinite
+    if not (isfinite(pose.t_s) and isfinite(pose.x_m) and isfinite(pose.y_m)) or (
+        pose.heading_rad is not None and not isfinite(pose.heading_rad)
     ):
         return Rejection("invalid_value", f"non-finite value in pose {pose}")
     cx, cy = pose_cell(layout, pose.x_m, pose.y_m)
-    if not layout.in_bounds(cx, cy):
+    if not (0 <= cx < layout.width and 0 <= cy < layout.height):
         return Rejection(
             "off_map",
             f"pose ({pose.x_m:.3f}, {pose.y_m:.3f}) m is off the map (cell ({cx}, {cy}) outside "

@@ -176,3 +176,14 @@ def test_tables_built_once_for_many_workers(
     assert main(["replay", "--layout", str(layout_file), "--trajectory", str(traj)]) == 0
     assert len(calls) == 1
     assert len(capsys.readouterr().out.splitlines()) == 5 * 4
+
+
+def test_the_services_run_from_the_one_entry_point(capsys: pytest.CaptureFixture[str]) -> None:
+    from services.cli.main import main
+
+    for name, prog in (("tracker", "services.tracker"), ("policy-cache", "services.policy_cache")):
+        with pytest.raises(SystemExit) as exc:
+            main([name, "--help"])
+        assert exc.value.code == 0
+        out = capsys.readouterr().out
+        assert prog in out and "--zenoh-connect" in out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import io
 import json
 import os
 import signal
@@ -16,8 +18,15 @@ from typing import Any
 
 import zenoh
 
+from shared.keys import KeySpace
+from shared.wire import PolicyStatus, decode
+
 ROOT = Path(__file__).resolve().parents[2]
 TIMEOUT_S = 20.0
+LAYOUT = ROOT / "examples" / "paper" / "layout.json"
+TRAJECTORY = ROOT / "examples" / "paper" / "trajectory.csv"
+LAYOUT_ID = "paper-20x20"
+"""The paper scenario: its layout file, its walk and the layout's id."""
 
 
 def free_port() -> int:
@@ -148,3 +157,28 @@ class TimedCollector(Collector):
     def timed(self, key: str) -> list[tuple[float, Any]]:
         with self._lock:
             return [(t, v) for t, (k, v) in zip(self.times, self._items, strict=True) if k == key]
+
+
+def policy_status(session: zenoh.Session, keys: KeySpace, layout_id: str) -> PolicyStatus | None:
+    """The policy cache's build status of a layout, or ``None`` without an answer."""
+    ok, payload = get_one(session, keys.policy_status(layout_id), timeout_s=2.0)
+    return decode(PolicyStatus, payload) if ok else None
+
+
+def ready_status(session: zenoh.Session, keys: KeySpace, layout_id: str) -> PolicyStatus | None:
+    """The status of a layout whose tables are ready, else ``None``."""
+    status = policy_status(session, keys, layout_id)
+    return status if status is not None and status.state == "ready" else None
+
+
+def replay_records(layout: Path, trajectory: Path) -> list[dict[str, Any]]:
+    """``aislesight replay``'s JSON records of a trajectory."""
+    from services.cli import replay
+
+    out = io.StringIO()
+    args = argparse.Namespace(
+        layout=layout, trajectory=trajectory, format="jsonl", plot=None, plot_worker=None,
+        skip_invalid=False,
+    )  # fmt: skip
+    assert replay.run(args, out) == 0
+    return [json.loads(line) for line in out.getvalue().splitlines()]

@@ -3,8 +3,6 @@ processes around a real router on loopback."""
 
 from __future__ import annotations
 
-import argparse
-import io
 import json
 import time
 from collections.abc import Iterator
@@ -15,7 +13,6 @@ from typing import Any
 import pytest
 import zenoh
 
-from services.cli import replay
 from services.tracker.membership import owner
 from shared.core.carry import carry_track
 from shared.core.intent import IntentModel, advance
@@ -28,29 +25,29 @@ from shared.trajectory_file import read_trajectory
 from shared.wire import (
     ActiveLayout,
     IntentEstimate,
-    PolicyStatus,
     PoseSample,
     decode,
     encode,
     track_from_state,
 )
 from tests.integration.support import (
-    ROOT,
+    LAYOUT,
+    LAYOUT_ID,
+    TRAJECTORY,
     Collector,
     Proc,
     TimedCollector,
     client,
     free_port,
     get_one,
+    ready_status,
+    replay_records,
     start_router,
     start_service,
     tokens,
     wait_until,
 )
 
-LAYOUT = ROOT / "examples" / "paper" / "layout.json"
-TRAJECTORY = ROOT / "examples" / "paper" / "trajectory.csv"
-LAYOUT_ID = "paper-20x20"
 K = KeySpace()
 ROWS = read_trajectory(TRAJECTORY)
 
@@ -80,7 +77,7 @@ def bus(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bus]:
             "--layout", str(LAYOUT),
         )  # fmt: skip
         procs.append(cache)
-        wait_until("the paper tables", lambda: ready(session, K, LAYOUT_ID), timeout_s=60)
+        wait_until("the paper tables", lambda: ready_status(session, K, LAYOUT_ID), timeout_s=60)
         yield Bus(endpoint, log_dir, cache_dir, session, TimedCollector(session, K.all_intents()))
         assert cache.stop() == 0, cache.log()
         procs.remove(cache)
@@ -90,12 +87,6 @@ def bus(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bus]:
         for p in procs[::-1]:
             if p.popen.poll() is None:
                 p.stop()
-
-
-def ready(session: zenoh.Session, keys: KeySpace, layout_id: str) -> PolicyStatus | None:
-    ok, payload = get_one(session, keys.policy_status(layout_id), timeout_s=2.0)
-    status = decode(PolicyStatus, payload) if ok else None
-    return status if status is not None and status.state == "ready" else None
 
 
 def tracker(bus: Bus, instance: str, *extra: str) -> Proc:
@@ -109,14 +100,8 @@ def tracker(bus: Bus, instance: str, *extra: str) -> Proc:
     return proc
 
 
-def replay_records(trajectory: Path = TRAJECTORY) -> list[dict[str, Any]]:
-    out = io.StringIO()
-    args = argparse.Namespace(
-        layout=LAYOUT, trajectory=trajectory, format="jsonl", plot=None, plot_worker=None,
-        skip_invalid=False,
-    )  # fmt: skip
-    assert replay.run(args, out) == 0
-    return [json.loads(line) for line in out.getvalue().splitlines()]
+def paper_records(trajectory: Path = TRAJECTORY) -> list[dict[str, Any]]:
+    return replay_records(LAYOUT, trajectory)
 
 
 def publish_rows(
@@ -169,7 +154,7 @@ def test_two_trackers_share_workers_hand_over_and_survive_kill_9(bus: Bus) -> No
     """t1 alone; t2 joins mid-walk (half the workers move to it); t1 is killed with SIGKILL
     (its workers continue on t2 within 3 s). Every worker's estimates, deduplicated by seq,
     equal ``replay``'s exactly: nothing dropped, nothing tracked twice, no reset."""
-    want = replay_records()
+    want = paper_records()
     both = {"so-t1", "so-t2"}
     candidates = [f"sw{i}" for i in range(40)]
     on_t1 = [w for w in candidates if owner(w, both) == "so-t1"][:3]
@@ -262,7 +247,7 @@ def test_a_layout_change_mid_walk_keeps_each_belief(bus: Bus) -> None:
     s = bus.session
     try:
         publish_rows(s, ["mover"], range(0, 18))
-        want = [r for r in replay_records() if r["detected_t_s"] <= ROWS[17].pose.t_s]
+        want = [r for r in paper_records() if r["detected_t_s"] <= ROWS[17].pose.t_s]
         key = K.worker_intent("mover")
         wait_until("the first half", lambda: len(by_seq(bus.intents.items(key))) >= len(want))
         first = by_seq(bus.intents.items(key))
@@ -270,7 +255,7 @@ def test_a_layout_change_mid_walk_keeps_each_belief(bus: Bus) -> None:
         loaded = stats(s, "so-lay")["models_loaded"]
         doc = moved_layout()
         s.put(K.layout("paper-moved"), json.dumps(doc).encode())
-        wait_until("the moved tables", lambda: ready(s, K, "paper-moved"), timeout_s=60)
+        wait_until("the moved tables", lambda: ready_status(s, K, "paper-moved"), timeout_s=60)
         s.put(K.layouts_active(), encode(ActiveLayout(layout_id="paper-moved")))
         wait_until("the switch", lambda: stats(s, "so-lay")["models_loaded"] > loaded)
         publish_rows(s, ["mover"], range(18, len(ROWS)))
@@ -315,13 +300,13 @@ def test_a_site_prefix_keeps_sites_apart(bus: Bus) -> None:
     site_intents = Collector(s, site.all_intents())
     try:
         wait_until("the site's tracker", lambda: tokens(s, site.all_services("tracker")))
-        wait_until("the site's tables", lambda: ready(s, site, LAYOUT_ID), timeout_s=60)
+        wait_until("the site's tables", lambda: ready_status(s, site, LAYOUT_ID), timeout_s=60)
         n_default = len(bus.intents.items())
         for i in range(len(ROWS)):
             p = ROWS[i].pose
             body = encode(PoseSample(t_s=p.t_s, x_m=p.x_m, y_m=p.y_m, heading_rad=p.heading_rad))
             s.put(site.worker_pose("s1"), body)
-        want = replay_records()
+        want = paper_records()
         key = site.worker_intent("s1")
         wait_until("the site's estimates", lambda: len(site_intents.items(key)) >= len(want))
         replay_fields_equal(site_intents.items(key), want)

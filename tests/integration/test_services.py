@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-import io
 import json
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -13,27 +11,28 @@ from typing import Any
 import pytest
 import zenoh
 
-from services.cli import replay
 from shared.keys import KeySpace
 from shared.policy_store import load_tables
 from shared.trajectory_file import read_trajectory
-from shared.wire import ActiveLayout, ErrorReply, PolicyStatus, PoseSample, decode, encode
+from shared.wire import ActiveLayout, ErrorReply, PoseSample, decode, encode
 from tests.integration.support import (
-    ROOT,
+    LAYOUT,
+    LAYOUT_ID,
+    TRAJECTORY,
     Collector,
     Proc,
     client,
     free_port,
     get_one,
+    policy_status,
+    ready_status,
+    replay_records,
     start_router,
     start_service,
     tokens,
     wait_until,
 )
 
-LAYOUT = ROOT / "examples" / "paper" / "layout.json"
-TRAJECTORY = ROOT / "examples" / "paper" / "trajectory.csv"
-LAYOUT_ID = "paper-20x20"
 K = KeySpace()
 
 
@@ -53,16 +52,6 @@ class System:
         return "\n".join(
             f"--- {p.name}\n{p.log()}" for p in (self.router, self.cache, self.tracker)
         )
-
-
-def status_of(session: zenoh.Session, layout_id: str) -> PolicyStatus | None:
-    ok, payload = get_one(session, K.policy_status(layout_id), timeout_s=2.0)
-    return decode(PolicyStatus, payload) if ok else None
-
-
-def ready_status(session: zenoh.Session, layout_id: str) -> PolicyStatus | None:
-    status = status_of(session, layout_id)
-    return status if status is not None and status.state == "ready" else None
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +79,7 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
             endpoint, cache_dir, log_dir, router, cache, tracker, session, intents, rejected
         )
         wait_until("the tracker's token", lambda: tokens(session, K.all_services("tracker")))
-        wait_until("the paper tables", lambda: ready_status(session, LAYOUT_ID))
+        wait_until("the paper tables", lambda: ready_status(session, K, LAYOUT_ID))
         yield sys_
         assert sys_.tracker.stop() == 0, sys_.tracker.log()
         assert sys_.cache.stop() == 0, sys_.cache.log()
@@ -106,13 +95,7 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
 @pytest.fixture(scope="module")
 def expected() -> list[dict[str, Any]]:
     """``aislesight replay``'s records of the paper trajectory."""
-    out = io.StringIO()
-    args = argparse.Namespace(
-        layout=LAYOUT, trajectory=TRAJECTORY, format="jsonl", plot=None, plot_worker=None,
-        skip_invalid=False,
-    )  # fmt: skip
-    assert replay.run(args, out) == 0
-    return [json.loads(line) for line in out.getvalue().splitlines()]
+    return replay_records(LAYOUT, TRAJECTORY)
 
 
 def pose_bytes(t_s: float, x_m: float, y_m: float, heading_rad: float | None) -> bytes:
@@ -217,12 +200,12 @@ def test_policy_cache_answers_errors_and_registrations(system: System) -> None:
             "goals": [{"id": "n", "cell": [1, 2]}, {"id": "s", "cell": [2, 0]}]}  # fmt: skip
     s.put(K.layout("tiny"), json.dumps(tiny).encode())
     s.put(K.layout("broken"), b'{"name": "broken", "grid": []}')
-    status = wait_until("the tiny tables", lambda: ready_status(s, "tiny"))
+    status = wait_until("the tiny tables", lambda: ready_status(s, K, "tiny"))
     assert status.cached is False and status.key is not None and status.nbytes
     ok, payload = get_one(s, K.policy("tiny"))
     assert ok and len(payload) == status.nbytes
     assert payload == (system.cache_dir / f"{status.key}.aislpol").read_bytes()
-    failed = wait_until("the broken layout's status", lambda: status_of(s, "broken"))
+    failed = wait_until("the broken layout's status", lambda: policy_status(s, K, "broken"))
     assert failed.state == "failed" and "grid" in failed.message
     ok, payload = get_one(s, K.policy("broken"))
     assert not ok and decode(ErrorReply, payload).code == "unknown_layout"
@@ -232,7 +215,7 @@ def test_policy_cache_restart_serves_from_disk(
     system: System, expected: list[dict[str, Any]]
 ) -> None:
     s = system.session
-    before = ready_status(s, LAYOUT_ID)
+    before = ready_status(s, K, LAYOUT_ID)
     assert before is not None and before.key is not None
     assert system.cache.stop() == 0, system.cache.log()
     assert "built" in system.cache.log()
@@ -242,7 +225,7 @@ def test_policy_cache_restart_serves_from_disk(
         "services.policy_cache", system.endpoint, system.log_dir, "--cache-dir",
         str(system.cache_dir),
     )  # fmt: skip
-    after = wait_until("the tables after the restart", lambda: ready_status(s, LAYOUT_ID))
+    after = wait_until("the tables after the restart", lambda: ready_status(s, K, LAYOUT_ID))
     assert after.cached is True and after.key == before.key
     ok, payload = get_one(s, K.policy(LAYOUT_ID))
     assert ok and payload == (system.cache_dir / f"{before.key}.aislpol").read_bytes()
@@ -285,13 +268,7 @@ def test_poses_are_held_until_tables_arrive_and_the_oldest_dropped(
         csv = tmp_path / "held.csv"
         lines = TRAJECTORY.read_text().splitlines()
         csv.write_text("\n".join([lines[0], *lines[4:7]]) + "\n")  # rows 3..5: the held ones
-        out = io.StringIO()
-        args = argparse.Namespace(
-            layout=LAYOUT, trajectory=csv, format="jsonl", plot=None, plot_worker=None,
-            skip_invalid=False,
-        )  # fmt: skip
-        assert replay.run(args, out) == 0
-        want = [json.loads(line) for line in out.getvalue().splitlines()]
+        want = replay_records(LAYOUT, csv)
         assert want
         wait_until("intents of the held poses", lambda: len(late_intents()) >= len(want))
         got = late_intents()
@@ -313,7 +290,7 @@ def test_the_tracker_follows_activations_and_survives_an_unknown_one(system: Sys
         return int(items[-1]["counters"].get("models_loaded", 0)) if items else 0
 
     loaded = wait_until("the tracker's stats", models_loaded)
-    wait_until("the tiny tables", lambda: ready_status(s, "tiny"))
+    wait_until("the tiny tables", lambda: ready_status(s, K, "tiny"))
     s.put(K.layouts_active(), encode(ActiveLayout(layout_id="tiny")))
     wait_until("the switch to tiny", lambda: models_loaded() >= loaded + 1)
     s.put(K.layouts_active(), encode(ActiveLayout(layout_id="nope")))  # refused, tiny stays

@@ -25,9 +25,12 @@ def model() -> IntentModel:
     return IntentModel(LAY, build_policy(LAY, ModelParams()))
 
 
-def published(model: IntentModel, poses: list[Pose]) -> tuple[list[bytes], Track, int]:
-    """What a tracker publishes for ``poses``: payloads, final track, last seq."""
-    track, out, seq = new_track(model), [], 0
+def published(
+    model: IntentModel, poses: list[Pose], track: Track | None = None, seq: int = 0
+) -> tuple[list[bytes], Track, int]:
+    """What a tracker publishes for ``poses`` from ``track`` (new) and ``seq``: payloads, final
+    track, last seq."""
+    track, out = track or new_track(model), []
     for pose in poses:
         track, ests, rejection = advance(model, track, pose)
         assert rejection is None
@@ -92,15 +95,5 @@ def test_resuming_and_replaying_equals_tracking_without_a_break(model: IntentMod
     buf.intents.extend(payloads)
     found = newest_state(buf)
     assert found is not None
-    track = resume_track(found, model, "L")
-    seq, out = found.seq, []
-    for pose in WALK[3:]:
-        track, ests, _ = advance(model, track, pose)
-        for i, est in enumerate(ests):
-            seq += 1
-            msg = intent_estimate(
-                model, est, track, worker_id="w", layout_id="L", seq=seq,
-                resumable=i == len(ests) - 1,
-            )  # fmt: skip
-            out.append(encode(msg))
+    out, _, _ = published(model, WALK[3:], resume_track(found, model, "L"), found.seq)
     assert payloads + out == whole

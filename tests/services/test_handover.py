@@ -97,3 +97,13 @@ def test_resuming_and_replaying_equals_tracking_without_a_break(model: IntentMod
     assert found is not None
     out, _, _ = published(model, WALK[3:], resume_track(found, model, "L"), found.seq)
     assert payloads + out == whole
+
+
+def test_garbage_from_the_bus_is_never_resumed_from(model: IntentModel) -> None:
+    payloads, _, seq = published(model, WALK[:3])
+    buf = WorkerBuffer(8, 0.0)
+    buf.intents.extend([*payloads, b"{not json", b'{"seq": 99}', b"[]"])
+    buf.handover = b'{"worker_id": "w", "seq": 1000}'  # missing fields
+    found = newest_state(buf)
+    assert found is not None and found.seq == seq  # the newest valid estimate
+    assert newest_state(WorkerBuffer(8, 0.0)) is None

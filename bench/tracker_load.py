@@ -91,11 +91,22 @@ class Stack:
             self._start([*py, "-m", "services.cli", "router", "--zenoh-listen", self.endpoint]),
             self._start([*py, "-m", "services.policy_cache", *cache_args, *common]),
         ]
-        for i in range(trackers):
-            runner = ["-m", "cProfile", "-o", profile] if profile and i == 0 else []
-            flags = ["-m", "services.tracker", "--instance", f"bench-t{i}"]
-            flags += ["--stats-period-s", str(STATS_PERIOD_S)]
-            self.procs.append(self._start([*py, *runner, *flags, *common]))
+        self.procs += [
+            self._start(self.tracker_cmd(i, profile if i == 0 else None)) for i in range(trackers)
+        ]
+
+    def tracker_cmd(self, i: int, profile: str | None = None) -> list[str]:
+        """Tracker ``bench-t{i}``, under cProfile when ``profile`` names the stats file."""
+        runner = ["-m", "cProfile", "-o", profile] if profile else []
+        flags = ["-m", "services.tracker", "--instance", f"bench-t{i}"]
+        flags += ["--stats-period-s", str(STATS_PERIOD_S), "--zenoh-connect", self.endpoint]
+        return [sys.executable, *runner, *flags]
+
+    def restart_tracker(self, i: int) -> subprocess.Popen[bytes]:
+        """Start tracker ``bench-t{i}`` again (after it was killed)."""
+        proc = self._start(self.tracker_cmd(i))
+        self.procs[2 + i] = proc
+        return proc
 
     @staticmethod
     def _start(cmd: list[str]) -> subprocess.Popen[bytes]:

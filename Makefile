@@ -2,14 +2,15 @@
 #   make run    - the main job: the whole stack (embedded zenoh router, policy cache, tracker)
 #                 with a simulated demo fleet; Ctrl-C stops everything
 #   make test   - lint, types and the full test suite (what CI runs)
-# Also: make paper (replay the paper's scenario: table + plot), make bench.
+# Also: make paper (replay the paper's scenario: table + plot), make bench (offline build),
+# make bench-services (tracker load and kill -9 fail-over through a real router).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 
-.PHONY: install run paper test lint types pytest bench clean
+.PHONY: install run paper test lint types pytest bench bench-services clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -43,6 +44,10 @@ test: lint types pytest
 bench: install
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
 	$(BIN)/python bench/policy_build.py
+
+bench-services: install
+	$(BIN)/python bench/tracker_load.py --workers 1000 --rate-hz 2 --burst-workers 400
+	$(BIN)/python bench/tracker_failover.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache .hypothesis

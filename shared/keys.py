@@ -15,6 +15,7 @@ site of a multi-site deployment (:func:`root_for`). Under the root::
     policy/{layout_id}                get: the serving tables (policy file bytes)
     policy/{layout_id}/status         PolicyStatus (build progress, ready, failed)
     services/{service}/{instance}     liveliness token of a running service
+    trackers/{pool}/{instance}        liveliness token: a tracker sharing the workers of a pool
     services/{service}/{instance}/stats  ServiceStats, counters published now and then
 
 Ids (worker, layout, service, instance, site) are single key chunks: letters, digits and
@@ -137,10 +138,6 @@ class KeySpace:
             return None
         return parts[0], parts[2]
 
-    def instance_of(self, key: str, service: str) -> str | None:
-        """The instance id in ``root/services/{service}/{instance}``, or ``None``."""
-        return self._single_chunk(key, f"services/{check_id(service, 'service')}/", "")
-
     def all_poses(self) -> str:
         """Every worker's poses (a wildcard expression)."""
         return self._k("workers", "*", "pose")
@@ -209,6 +206,18 @@ class KeySpace:
     def service_stats(self, service: str, instance: str) -> str:
         """Counters of one running service instance."""
         return self.service(service, instance) + "/stats"
+
+    def tracker_member(self, pool: str, instance: str) -> str:
+        """Liveliness token of a tracker in a pool (the trackers that share workers)."""
+        return self._k("trackers", check_id(pool, "pool"), check_id(instance, "instance"))
+
+    def all_tracker_members(self, pool: str) -> str:
+        """Every tracker of a pool (a wildcard expression)."""
+        return self._k("trackers", check_id(pool, "pool"), "*")
+
+    def member_of(self, key: str, pool: str) -> str | None:
+        """The instance id in ``root/trackers/{pool}/{instance}``, or ``None``."""
+        return self._single_chunk(key, f"trackers/{check_id(pool, 'pool')}/", "")
 
     def all_services(self, service: str | None = None) -> str:
         """Liveliness tokens of every instance (of one service, or of all)."""

@@ -9,8 +9,9 @@ HMM step is published as one ``IntentEstimate`` with a per-worker ``seq``. A bad
 rejected on ``workers/{id}/rejected`` with its reason and the worker's state is left as it was;
 everybody else is served on.
 
-Several trackers share the workers: each holds a liveliness token ``services/tracker/{id}``
-and tracks the workers that rendezvous hashing over the live tokens gives it
+Several trackers share the workers: each holds a liveliness token ``trackers/{pool}/{id}``
+(besides ``services/tracker/{id}``) and tracks the workers that rendezvous hashing over the
+live tokens of its pool gives it (trackers pinned to a layout form a pool of their own)
 (:mod:`services.tracker.membership`). The others' workers are only buffered
 (:mod:`services.tracker.handover`) so that a worker moving here (a tracker died, joined or
 left) resumes from its last published estimate. A tracked worker has a liveliness token
@@ -100,6 +101,14 @@ class TrackerService:
         self.acquiring: dict[str, float] = {}
         self.held: deque[tuple[str, str, PoseSample, bytes]] = deque()
         self._pose_workers: dict[str, str | None] = {}
+        # what this tracker publishes carries its pool as a zenoh attachment, so that trackers
+        # of other pools (pinned to other layouts) never take it for their own workers' state
+        self.pool_tag = settings.pool.encode()
+
+    def same_pool(self, sample: zenoh.Sample) -> bool:
+        """True when ``sample`` was published by a tracker of this pool."""
+        tag = sample.attachment
+        return tag is not None and tag.to_bytes() == self.pool_tag
 
     # --- inputs -------------------------------------------------------------------------
     def pose_worker(self, key: str) -> str | None:
@@ -218,7 +227,7 @@ class TrackerService:
                 resumable=i == last,
             )
             body = encode(message)
-            self.session.put(out_key, body, encoding=JSON)
+            self.session.put(out_key, body, encoding=JSON, attachment=self.pool_tag)
             self.counters["intents_published"] += 1
             if i == last:
                 self.latest[worker] = body
@@ -273,7 +282,8 @@ class TrackerService:
                 )
             )
             buf.handover = body
-            self.session.put(self.keys.worker_handover(worker), body, encoding=JSON)
+            key = self.keys.worker_handover(worker)
+            self.session.put(key, body, encoding=JSON, attachment=self.pool_tag)
         self.drop_token(worker)
         self.counters["workers_released"] += 1
 
@@ -294,7 +304,8 @@ class TrackerService:
         self.acquiring.pop(worker, None)
         self.others.pop(worker, None)
         self.drop_token(worker)
-        self.session.put(self.keys.worker_expired(worker), encode(body), encoding=JSON)
+        key = self.keys.worker_expired(worker)
+        self.session.put(key, encode(body), encoding=JSON, attachment=self.pool_tag)
         self.counters[f"workers_expired_{reason}"] += 1
         log.info("expired %s (%s, idle %.1f s)", worker, reason, idle)
 
@@ -329,7 +340,7 @@ class TrackerService:
     def on_intent(self, sample: zenoh.Sample) -> None:
         """An estimate published by another tracker: keep it for a take-over."""
         worker = self.keys.worker_of(str(sample.key_expr), "intent")
-        if worker is None or sample.kind != zenoh.SampleKind.PUT:
+        if worker is None or sample.kind != zenoh.SampleKind.PUT or not self.same_pool(sample):
             return
         if worker in self.tracks:
             # another tracker published for a worker tracked here: its view of the members
@@ -343,17 +354,19 @@ class TrackerService:
         worker = self.keys.worker_of(str(sample.key_expr), "handover")
         if worker is None or sample.kind != zenoh.SampleKind.PUT or worker in self.tracks:
             return
+        if not self.same_pool(sample):
+            return
         self.buffer_of(worker, time.monotonic()).handover = sample.payload.to_bytes()
 
     def on_expired(self, sample: zenoh.Sample) -> None:
         """Another tracker expired a worker: forget its estimates (a new track starts)."""
         worker = self.keys.worker_of(str(sample.key_expr), "expired")
-        if worker is not None and worker not in self.tracks:
+        if worker is not None and worker not in self.tracks and self.same_pool(sample):
             self.others.pop(worker, None)
 
     def on_member(self, sample: zenoh.Sample) -> None:
         """A tracker's liveliness token appeared or disappeared."""
-        instance = self.keys.instance_of(str(sample.key_expr), SERVICE)
+        instance = self.keys.member_of(str(sample.key_expr), self.settings.pool)
         if instance is None:
             return
         m = self.membership
@@ -405,7 +418,7 @@ class TrackerService:
         for worker, body in list(self.latest.items()):
             key = self.keys.worker_intent(worker)
             if wanted.intersects(zenoh.KeyExpr(key)):
-                query.reply(key, body, encoding=JSON)
+                query.reply(key, body, encoding=JSON, attachment=self.pool_tag)
         query.drop()  # type: ignore[no-untyped-call]
 
     def prefill(self) -> None:
@@ -415,7 +428,7 @@ class TrackerService:
             self.keys.all_intents(), timeout=2.0, allowed_destination=zenoh.Locality.REMOTE
         )
         for reply in replies:
-            if reply.ok is None:
+            if reply.ok is None or not self.same_pool(reply.ok):
                 continue
             worker = self.keys.worker_of(str(reply.ok.key_expr), "intent")
             if worker is not None:
@@ -554,7 +567,9 @@ class TrackerService:
         status = s.declare_subscriber(keys.all_policy_status(), zenoh.handlers.FifoChannel(256))
         queries = s.declare_queryable(keys.all_intents(), zenoh.handlers.FifoChannel(64))
         members = s.liveliness().declare_subscriber(
-            keys.all_services(SERVICE), zenoh.handlers.FifoChannel(256), history=True
+            keys.all_tracker_members(self.settings.pool),
+            zenoh.handlers.FifoChannel(256),
+            history=True,
         )
         alive = self.presence.liveliness().declare_subscriber(
             keys.all_alive(), zenoh.handlers.FifoChannel(1024)
@@ -568,6 +583,9 @@ class TrackerService:
             self.fetcher.want_active()
         self.safely(self.prefill)
         token = s.liveliness().declare_token(keys.service(SERVICE, self.settings.instance))
+        member = s.liveliness().declare_token(
+            keys.tracker_member(self.settings.pool, self.settings.instance)
+        )
         self.settled_at = time.monotonic() + self.settings.handover_grace_s
         sources: list[tuple[Any, Any]] = [
             (members, self.on_member),
@@ -624,6 +642,7 @@ class TrackerService:
             self.publish_stats()
             for worker in list(self.tokens):
                 self.drop_token(worker)
+            member.undeclare()  # type: ignore[no-untyped-call]
             token.undeclare()  # type: ignore[no-untyped-call]
             for entity in entities:
                 entity.undeclare()  # type: ignore[no-untyped-call]

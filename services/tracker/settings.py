@@ -21,6 +21,8 @@ class Settings:
         keys: The key space (root, optional site).
         instance: This instance's id (liveliness token, stats).
         layout_id: Track on this layout instead of following ``layouts/active``.
+        pool: The trackers that share workers (rendezvous hashing among them): ``active``
+            for those following the active layout, ``layout-<id>`` for those pinned to one.
         max_held: Poses held while no tables are available; beyond it the oldest is dropped
             (counted and published as a ``backlog_full`` rejection).
         pose_queue: Capacity of the subscriber's FIFO channel.
@@ -38,6 +40,7 @@ class Settings:
     keys: KeySpace
     instance: str = "tracker"
     layout_id: str | None = None
+    pool: str = "active"
     max_held: int = 10_000
     pose_queue: int = 4096
     fetch_timeout_s: float = 10.0
@@ -63,6 +66,10 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--site", help="site name: keys live under site/<name>/aislesight")
     p.add_argument("--layout-id", help="track on this layout (default: follow layouts/active)")
+    p.add_argument(
+        "--pool",
+        help="trackers sharing workers (default 'active', or 'layout-<id>' with --layout-id)",
+    )
     p.add_argument("--max-held", type=int, default=10_000, help="poses held while no tables")
     p.add_argument("--instance", help="instance id (default <host>-<pid>)")
     p.add_argument("--fetch-timeout-s", type=float, default=10.0)
@@ -103,6 +110,10 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         keys=KeySpace(root_for(args.site or env.get("AISLESIGHT_SITE") or None)),
         instance=check_id(args.instance or default_instance(), "instance"),
         layout_id=None if args.layout_id is None else check_id(args.layout_id, "layout id"),
+        pool=check_id(
+            args.pool or ("active" if args.layout_id is None else f"layout-{args.layout_id}"),
+            "pool",
+        ),
         max_held=args.max_held,
         fetch_timeout_s=args.fetch_timeout_s,
         stats_period_s=args.stats_period_s,

@@ -200,6 +200,32 @@ def test_two_trackers_share_workers_hand_over_and_survive_kill_9(bus: Bus) -> No
             assert t2.stop() == 0, t2.log()
 
 
+def test_a_tracker_pinned_to_a_layout_is_a_pool_of_its_own(bus: Bus) -> None:
+    a = tracker(bus, "so-a")
+    pin = tracker(bus, "so-pin", "--layout-id", LAYOUT_ID)
+    try:
+        workers = [f"pw{i}" for i in range(6)]
+        publish_rows(bus.session, workers, range(0, 6))
+
+        def both() -> bool:
+            return all(sorted(v) == ["so-a", "so-pin"] for v in tracked(bus.session).values())
+
+        wait_until(
+            "every worker tracked in both pools",
+            lambda: set(tracked(bus.session)) >= set(workers) and both(),
+        )
+        assert stats(bus.session, "so-a")["trackers_live"] == 1
+        assert stats(bus.session, "so-pin")["trackers_live"] == 1
+        pools = tokens(bus.session, "aislesight/trackers/*/*")
+        assert sorted(pools) == [
+            K.tracker_member("active", "so-a"),
+            K.tracker_member(f"layout-{LAYOUT_ID}", "so-pin"),
+        ]
+    finally:
+        assert pin.stop() == 0, pin.log()
+        assert a.stop() == 0, a.log()
+
+
 def test_idle_and_departed_workers_are_expired_and_reported(bus: Bus) -> None:
     t = tracker(bus, "so-exp", "--worker-ttl-s", "1.0")
     expired = Collector(bus.session, K.all_expired())

@@ -211,13 +211,19 @@ class KeySpace:
         """Liveliness token of a tracker in a pool (the trackers that share workers)."""
         return self._k("trackers", check_id(pool, "pool"), check_id(instance, "instance"))
 
-    def all_tracker_members(self, pool: str) -> str:
-        """Every tracker of a pool (a wildcard expression)."""
-        return self._k("trackers", check_id(pool, "pool"), "*")
+    def all_tracker_members(self, pool: str | None = None) -> str:
+        """Every tracker of a pool, or of every pool (a wildcard expression)."""
+        return self._k("trackers", "*" if pool is None else check_id(pool, "pool"), "*")
 
-    def member_of(self, key: str, pool: str) -> str | None:
-        """The instance id in ``root/trackers/{pool}/{instance}``, or ``None``."""
-        return self._single_chunk(key, f"trackers/{check_id(pool, 'pool')}/", "")
+    def tracker_member_of(self, key: str) -> tuple[str, str] | None:
+        """``(pool, instance)`` of a ``trackers/{pool}/{instance}`` key, or ``None``."""
+        head = f"{self.root}/trackers/"
+        if not key.startswith(head):
+            return None
+        parts = key[len(head) :].split("/")
+        if len(parts) != 2 or not all(map(valid_id, parts)):
+            return None
+        return parts[0], parts[1]
 
     def all_services(self, service: str | None = None) -> str:
         """Liveliness tokens of every instance (of one service, or of all)."""

@@ -64,6 +64,7 @@ IDLE_WAIT_MIN_S = 0.0002
 IDLE_WAIT_MAX_S = 0.001
 """The loop sleeps when idle: briefly after work (low latency), longer as it stays idle."""
 POSE_BATCH = 256
+CONTROL_BATCH = 64
 TOKENS_PER_ITERATION = 8
 SWEEP_PERIOD_S = 0.5
 
@@ -99,6 +100,8 @@ class TrackerService:
         self.tokens_due: dict[str, None] = {}  # tracked workers whose token is not declared yet
         self.others: dict[str, WorkerBuffer] = {}
         self.acquiring: dict[str, float] = {}
+        self.resumed: set[str] = set()  # resumed since the last tables arrived
+        self.pools: dict[str, set[str]] = {}  # live tracker instances of every pool
         self.held: deque[tuple[str, str, PoseSample, bytes]] = deque()
         self._pose_workers: dict[str, str | None] = {}
         # what this tracker publishes carries its pool as a zenoh attachment, so that trackers
@@ -145,8 +148,9 @@ class TrackerService:
             self.acquiring[worker] = self.settled_at
             self.buffer_of(worker, now).poses.append((key, payload))
             return
-        self.last_seen[worker] = now
         self.handle(worker, key, payload)
+        if worker in self.tracks:  # a worker with no track yet has nothing to expire
+            self.last_seen[worker] = now
 
     def buffer_of(self, worker: str, now: float) -> WorkerBuffer:
         """The buffer of a worker tracked elsewhere (created on first use)."""
@@ -189,6 +193,11 @@ class TrackerService:
         model = self.model
         assert model is not None and self.active is not None
         if pose.layout_id is not None and pose.layout_id != self.active:
+            if self.settings.layout_id is not None or self.pools.get(f"layout-{pose.layout_id}"):
+                # another pool's pose (a pinned tracker ignores all others; the active pool
+                # ignores those of a layout a pinned pool serves): theirs to judge
+                self.counters["poses_for_other_pools"] += 1
+                return
             self.reject(
                 worker,
                 pose.t_s,
@@ -253,6 +262,8 @@ class TrackerService:
                 self.seq[worker] = found.seq
                 after_t_s = track.motion.last_t_s
                 self.counters["workers_resumed"] += 1
+                self.counters[f"workers_resumed_from_{found.source}"] += 1
+                self.resumed.add(worker)
         self.tracks[worker] = track
         self.last_seen.setdefault(worker, time.monotonic())
         self.tokens_due[worker] = None  # declared off the pose path (see declare_tokens)
@@ -363,11 +374,20 @@ class TrackerService:
         worker = self.keys.worker_of(str(sample.key_expr), "expired")
         if worker is not None and worker not in self.tracks and self.same_pool(sample):
             self.others.pop(worker, None)
+            self.acquiring.pop(worker, None)
 
     def on_member(self, sample: zenoh.Sample) -> None:
         """A tracker's liveliness token appeared or disappeared."""
-        instance = self.keys.member_of(str(sample.key_expr), self.settings.pool)
-        if instance is None:
+        parsed = self.keys.tracker_member_of(str(sample.key_expr))
+        if parsed is None:
+            return
+        pool, instance = parsed
+        members = self.pools.setdefault(pool, set())
+        if sample.kind == zenoh.SampleKind.PUT:
+            members.add(instance)
+        else:
+            members.discard(instance)
+        if pool != self.settings.pool:
             return
         m = self.membership
         changed = m.join(instance) if sample.kind == zenoh.SampleKind.PUT else m.leave(instance)
@@ -391,6 +411,7 @@ class TrackerService:
 
     def unhold(self, worker: str) -> None:
         """Move a worker's held poses to its buffer (it now belongs to another tracker)."""
+        self.last_seen.pop(worker, None)
         keep: deque[tuple[str, str, PoseSample, bytes]] = deque()
         now = time.monotonic()
         for item in self.held:
@@ -410,6 +431,7 @@ class TrackerService:
         else:
             self.others.pop(worker, None)
             self.acquiring.pop(worker, None)
+            self.last_seen.pop(worker, None)
 
     def on_query(self, query: zenoh.Query) -> None:
         """``get workers/{id or *}/intent``: the last resumable estimate of each worker tracked
@@ -437,24 +459,29 @@ class TrackerService:
         if n:
             log.info("received the last estimates of %d workers from the live trackers", n)
 
-    def sweep(self, now: float) -> None:
-        """Take over workers whose hand-over time has come; expire idle workers and buffers."""
+    def take_over_due(self, now: float) -> None:
+        """Take over the workers whose hand-over time has come. Without tables, their kept
+        poses join the held ones (bounded, drops reported) while the state to resume from stays
+        in their buffer: the first held pose tracked takes the worker over from that state, and
+        held poses the state already includes are skipped."""
         for worker, due in list(self.acquiring.items()):
             if now < due:
                 continue
             del self.acquiring[worker]
-            if not self.membership.owns(worker):
-                continue
             buf = self.others.get(worker)
+            if not self.membership.owns(worker) or buf is None:
+                continue
             if self.model is not None:
                 self.safely(self.take_over, worker)
-            elif buf is not None:  # no tables yet: hold its poses like everyone else's
-                self.others.pop(worker)
-                for key, payload in buf.poses:
-                    self.safely(self.handle, worker, key, payload)
-                if buf.intents:
-                    self.others[worker] = WorkerBuffer(self.settings.handover_poses, now)
-                    self.others[worker].intents.extend(buf.intents)
+                continue
+            poses = list(buf.poses)
+            buf.poses.clear()
+            for key, payload in poses:
+                self.safely(self.handle, worker, key, payload)
+
+    def sweep(self, now: float) -> None:
+        """Take over workers whose hand-over time has come; expire idle workers and buffers."""
+        self.take_over_due(now)
         ttl = self.settings.worker_ttl_s
         for worker in [w for w, t in self.last_seen.items() if now - t > ttl]:
             self.expire(worker, "timeout", now)
@@ -520,9 +547,18 @@ class TrackerService:
             len(self.tracks),
             len(self.held),
         )
+        self.take_over_due(time.monotonic())
         while self.held and self.model is not None:
             worker, key, pose, _ = self.held.popleft()
+            if worker not in self.tracks and worker in self.others:
+                self.safely(self.take_over, worker)  # resume first: its state may be newer
+            seen = self.tracks.get(worker)
+            last = None if seen is None else seen.motion.last_t_s
+            if last is not None and pose.t_s <= last and worker in self.resumed:
+                self.counters["held_poses_already_seen"] += 1  # the resumed state includes it
+                continue
             self.safely(self.track, worker, key, pose)
+        self.resumed.clear()
 
     # --- loop ---------------------------------------------------------------------------
     def safely(self, fn: Any, *args: Any) -> None:
@@ -567,7 +603,7 @@ class TrackerService:
         status = s.declare_subscriber(keys.all_policy_status(), zenoh.handlers.FifoChannel(256))
         queries = s.declare_queryable(keys.all_intents(), zenoh.handlers.FifoChannel(64))
         members = s.liveliness().declare_subscriber(
-            keys.all_tracker_members(self.settings.pool),
+            keys.all_tracker_members(),
             zenoh.handlers.FifoChannel(256),
             history=True,
         )
@@ -604,8 +640,10 @@ class TrackerService:
             while not stop.is_set():
                 busy = False
                 for source, handle in sources:
-                    item = source.try_recv()
-                    if item is not None:
+                    for _ in range(CONTROL_BATCH):
+                        item = source.try_recv()
+                        if item is None:
+                            break
                         busy = True
                         self.safely(handle, item)
                 for _ in range(POSE_BATCH):
@@ -625,12 +663,13 @@ class TrackerService:
                         log.info("parent process is gone; stopping")
                         stop.set()
                 if self.acquiring and min(self.acquiring.values()) <= now:
-                    self.safely(self.sweep, now)
+                    self.safely(self.take_over_due, now)
                 if now >= next_stats:
                     next_stats = now + self.settings.stats_period_s
                     self.safely(self.publish_stats)
-                if self.tokens_due and self.declare_tokens(TOKENS_PER_ITERATION):
+                if self.tokens_due:
                     busy = True
+                    self.safely(self.declare_tokens, TOKENS_PER_ITERATION)
                 if busy:
                     idle_wait = IDLE_WAIT_MIN_S
                 else:
@@ -638,12 +677,16 @@ class TrackerService:
                     idle_wait = min(idle_wait * 2, IDLE_WAIT_MAX_S)
         finally:
             stop.set()
-            fetch_thread.join(timeout=30)
-            self.publish_stats()
+            # leave the pool at once and hand every worker over (the others take them over
+            # from these states), before anything that can wait
+            member.undeclare()  # type: ignore[no-untyped-call]
+            for worker in list(self.tracks):
+                self.safely(self.release, worker)
             for worker in list(self.tokens):
                 self.drop_token(worker)
-            member.undeclare()  # type: ignore[no-untyped-call]
             token.undeclare()  # type: ignore[no-untyped-call]
+            fetch_thread.join(timeout=30)
+            self.publish_stats()
             for entity in entities:
                 entity.undeclare()  # type: ignore[no-untyped-call]
             log.info("stopped; counters %s", dict(self.counters))

@@ -62,12 +62,14 @@ class Resume:
         seq: The ``seq`` of the last estimate that state includes.
         layout_id, goal_ids: Where the state was computed.
         state: The track state.
+        source: ``handover`` or ``estimate``.
     """
 
     seq: int
     layout_id: str
     goal_ids: tuple[str, ...]
     state: TrackState
+    source: str = "estimate"
 
 
 def last_resumable(intents: deque[bytes] | list[bytes]) -> Resume | None:
@@ -93,7 +95,7 @@ def newest_state(buffer: WorkerBuffer) -> Resume | None:
         except WireError:
             return from_intent
         if from_intent is None or h.seq >= from_intent.seq:
-            return Resume(h.seq, h.layout_id, tuple(h.goal_ids), h.track)
+            return Resume(h.seq, h.layout_id, tuple(h.goal_ids), h.track, "handover")
     return from_intent
 
 

@@ -11,6 +11,9 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Iterable
 
+MEMO = 1 << 20
+"""Owners memoised at most (worker ids that keep changing must not grow it without bound)."""
+
 
 def weight(instance: str, worker: str) -> int:
     """A 64-bit weight, the same in every process (not Python's salted ``hash``)."""
@@ -55,10 +58,13 @@ class Membership:
         return self._set(self.members - {instance})
 
     def owner_of(self, worker: str) -> str | None:
-        """The owner of ``worker`` among the current members (memoised per epoch)."""
+        """The owner of ``worker`` among the current members (memoised per epoch, at most
+        ``MEMO`` workers)."""
         try:
             return self._owner[worker]
         except KeyError:
+            if len(self._owner) >= MEMO:
+                self._owner.clear()
             found = self._owner[worker] = owner(worker, self.members)
             return found
 

@@ -200,6 +200,38 @@ def test_two_trackers_share_workers_hand_over_and_survive_kill_9(bus: Bus) -> No
             assert t2.stop() == 0, t2.log()
 
 
+def test_a_tracker_that_stops_cleanly_hands_its_workers_over(bus: Bus) -> None:
+    want = paper_records()
+    both = {"so-c1", "so-c2"}
+    candidates = [f"cw{i}" for i in range(40)]
+    workers = [w for w in candidates if owner(w, both) == "so-c1"][:2]
+    workers += [w for w in candidates if owner(w, both) == "so-c2"][:2]
+    c1 = tracker(bus, "so-c1")
+    c2 = tracker(bus, "so-c2")
+    try:
+        publish_rows(bus.session, workers, range(0, 15))
+        expected_owners = {w: [owner(w, both)] for w in workers}
+        wait_until("both trackers", lambda: tracked(bus.session) == expected_owners)
+        assert c2.stop() == 0, c2.log()  # SIGTERM: leaves the pool, publishes hand-overs
+        publish_rows(bus.session, workers, range(15, len(ROWS)))
+
+        def complete() -> bool:
+            return all(
+                len(by_seq(bus.intents.items(K.worker_intent(w)))) >= len(want) for w in workers
+            )
+
+        wait_until("every worker's estimates", complete)
+        for w in workers:
+            replay_fields_equal(by_seq(bus.intents.items(K.worker_intent(w))), want)
+        counters = stats(bus.session, "so-c1")
+        assert counters["workers_resumed_from_handover"] == 2, counters
+        assert tracked(bus.session) == {w: ["so-c1"] for w in workers}
+    finally:
+        if c2.popen.poll() is None:
+            c2.stop()
+        assert c1.stop() == 0, c1.log()
+
+
 def test_a_tracker_pinned_to_a_layout_is_a_pool_of_its_own(bus: Bus) -> None:
     a = tracker(bus, "so-a")
     pin = tracker(bus, "so-pin", "--layout-id", LAYOUT_ID)

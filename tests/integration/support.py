@@ -19,7 +19,8 @@ from typing import Any
 import zenoh
 
 from shared.keys import KeySpace
-from shared.wire import PolicyStatus, decode
+from shared.trajectory_file import read_trajectory
+from shared.wire import PolicyStatus, PoseSample, decode, encode
 
 ROOT = Path(__file__).resolve().parents[2]
 TIMEOUT_S = 20.0
@@ -182,3 +183,38 @@ def replay_records(layout: Path, trajectory: Path) -> list[dict[str, Any]]:
     )  # fmt: skip
     assert replay.run(args, out) == 0
     return [json.loads(line) for line in out.getvalue().splitlines()]
+
+
+ROWS = read_trajectory(TRAJECTORY)
+"""The paper walk's rows."""
+DEFAULT_KEYS = KeySpace()
+
+
+def paper_records(trajectory: Path = TRAJECTORY) -> list[dict[str, Any]]:
+    return replay_records(LAYOUT, trajectory)
+
+
+def publish_rows(
+    session: zenoh.Session, workers: list[str], rows: range, pause_s: float = 0.03
+) -> None:
+    for i in rows:
+        p = ROWS[i].pose
+        body = encode(PoseSample(t_s=p.t_s, x_m=p.x_m, y_m=p.y_m, heading_rad=p.heading_rad))
+        for w in workers:
+            session.put(DEFAULT_KEYS.worker_pose(w), body)
+        time.sleep(pause_s)
+
+
+def by_seq(items: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Estimates deduplicated by ``seq`` (a repeat must be identical), in ``seq`` order."""
+    seen: dict[int, dict[str, Any]] = {}
+    for item in items:
+        first = seen.setdefault(item["seq"], item)
+        assert first == item, f"seq {item['seq']} published twice with different content"
+    return [seen[s] for s in sorted(seen)]
+
+
+def replay_fields_equal(got: list[dict[str, Any]], want: list[dict[str, Any]]) -> None:
+    assert [g["seq"] for g in got] == list(range(1, len(want) + 1))
+    for g, e in zip(got, want, strict=True):
+        assert {k: g[k] for k in e} == e, f"step {e['step']} differs"

@@ -21,7 +21,6 @@ from shared.fast.build import build_policy_fast
 from shared.keys import KeySpace, root_for
 from shared.layout_file import load_layout, parse_layout_json
 from shared.policy_store import as_stored, policy_key
-from shared.trajectory_file import read_trajectory
 from shared.wire import (
     ActiveLayout,
     IntentEstimate,
@@ -33,15 +32,18 @@ from shared.wire import (
 from tests.integration.support import (
     LAYOUT,
     LAYOUT_ID,
-    TRAJECTORY,
+    ROWS,
     Collector,
     Proc,
     TimedCollector,
+    by_seq,
     client,
     free_port,
     get_one,
+    paper_records,
+    publish_rows,
     ready_status,
-    replay_records,
+    replay_fields_equal,
     start_router,
     start_service,
     tokens,
@@ -49,7 +51,6 @@ from tests.integration.support import (
 )
 
 K = KeySpace()
-ROWS = read_trajectory(TRAJECTORY)
 
 
 @dataclass
@@ -98,36 +99,6 @@ def tracker(bus: Bus, instance: str, *extra: str) -> Proc:
         f"tracker {instance}'s token", lambda: tokens(bus.session, K.service("tracker", instance))
     )
     return proc
-
-
-def paper_records(trajectory: Path = TRAJECTORY) -> list[dict[str, Any]]:
-    return replay_records(LAYOUT, trajectory)
-
-
-def publish_rows(
-    session: zenoh.Session, workers: list[str], rows: range, pause_s: float = 0.03
-) -> None:
-    for i in rows:
-        p = ROWS[i].pose
-        body = encode(PoseSample(t_s=p.t_s, x_m=p.x_m, y_m=p.y_m, heading_rad=p.heading_rad))
-        for w in workers:
-            session.put(K.worker_pose(w), body)
-        time.sleep(pause_s)
-
-
-def by_seq(items: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Estimates deduplicated by ``seq`` (a repeat must be identical), in ``seq`` order."""
-    seen: dict[int, dict[str, Any]] = {}
-    for item in items:
-        first = seen.setdefault(item["seq"], item)
-        assert first == item, f"seq {item['seq']} published twice with different content"
-    return [seen[s] for s in sorted(seen)]
-
-
-def replay_fields_equal(got: list[dict[str, Any]], want: list[dict[str, Any]]) -> None:
-    assert [g["seq"] for g in got] == list(range(1, len(want) + 1))
-    for g, e in zip(got, want, strict=True):
-        assert {k: g[k] for k in e} == e, f"step {e['step']} differs"
 
 
 def stats(session: zenoh.Session, instance: str) -> dict[str, int]:

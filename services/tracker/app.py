@@ -243,9 +243,10 @@ class TrackerService:
         self.tracks[worker] = Track(motion=motion, belief=belief)
 
     def take_over(self, worker: str) -> Track:
-        """Start tracking ``worker``: resume from its last resumable estimate if one was seen
-        (published by whoever tracked it before), else a new track; then replay the kept poses
-        that estimate has not seen. Returns the track to continue with."""
+        """Start tracking ``worker``: resume from the newest state kept for it (the hand-over
+        of the tracker that let it go, or the last resumable estimate whoever tracked it
+        published), else a new track; then replay the kept poses that state has not seen.
+        Returns the track to continue with."""
         model = self.model
         assert model is not None and self.active is not None
         buf = self.others.pop(worker, None)

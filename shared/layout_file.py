@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -32,6 +32,12 @@ class HmmSection(BaseModel):
     phi_threshold: float = 0.5
     unknown_emission_rational: float = 0.55
     unknown_emission_irrational: float = 0.1
+    # extensions (off = the paper; see docs/model.md, "Extensions")
+    goal_switch: float = 0.0
+    observation_gain: float = 1.0
+    emission_power: float = 1.0
+    stay_holds_belief: bool = False
+    inference: Literal["viterbi", "forward"] = "viterbi"
 
 
 class TrackingSection(BaseModel):

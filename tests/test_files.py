@@ -43,6 +43,16 @@ def test_model_section_sets_parameters() -> None:
     assert loaded.model.eps_r == 3.0  # default kept
 
 
+def test_layout_file_selects_the_model_extensions() -> None:
+    doc = {"name": "x", "grid": [".."], "goals": [{"id": "a", "cell": [0, 0]}],
+           "model": {"hmm": {"inference": "forward", "stay_holds_belief": True, "window": 8},
+                     "tracking": {"heading_hysteresis_deg": 20.0}}}  # fmt: skip
+    loaded = parse_layout_json(json.dumps(doc))
+    assert loaded.hmm.inference == "forward" and loaded.hmm.stay_holds_belief
+    assert loaded.hmm.window == 8 and loaded.tracking.heading_hysteresis_deg == 20.0
+    assert parse_layout_json(json.dumps({**doc, "model": {}})).hmm.inference == "viterbi"
+
+
 @pytest.mark.parametrize(
     ("text", "needle"),
     [
@@ -62,6 +72,11 @@ def test_model_section_sets_parameters() -> None:
             '{"name": "x", "grid": [".."], "goals": [{"id": "a", "cell": [0, 0]}], '
             '"model": {"gamma": 1.5}}',
             "gamma must be in (0, 1)",
+        ),
+        (
+            '{"name": "x", "grid": [".."], "goals": [{"id": "a", "cell": [0, 0]}], '
+            '"model": {"hmm": {"inference": "smoothing"}}}',
+            "model.hmm.inference",
         ),
     ],
 )

@@ -30,7 +30,7 @@ def add_parser(sub: Any) -> None:
         epilog="settings (--set, --variant): any field of ModelParams (fov_deg, gamma, eps_r, "
         "vision_range_m, slip_eps, ...), HmmParams (goal_stay, window, phi_threshold, ...; "
         "extensions, off by default: goal_switch, observation_gain, emission_power, "
-        "stay_holds_belief) or TrackingParams "
+        "stay_holds_belief, inference=forward) or TrackingParams "
         "(stay_after_s, cell_hysteresis, min_motion_m, ...), plus cell_size_m (THÖR map "
         "import, default 0.5), heading (THÖR: motion or given, default motion) and beta "
         "(cost-based baseline, per cell, default 0.1).",

@@ -135,6 +135,24 @@ def viterbi_step(delta: FloatArray, transition: FloatArray, emission: FloatArray
     return ViterbiStep(delta=d / total, backpointer=back, emission=emission)
 
 
+def forward_step(delta: FloatArray, transition: FloatArray, emission: FloatArray) -> ViterbiStep:
+    """``alpha_t(i) = sum_j alpha_{t-1}(j) T(j, i) B'_t(i)``, normalised to sum 1 (the forward
+    algorithm, ``HmmParams.inference = "forward"``). The backpointer is still the most likely
+    predecessor of each state, as in :func:`viterbi_step`.
+
+    Args:
+        delta: ``(N+2,)`` previous normalised ``alpha``.
+        transition: ``(N+2, N+2)`` transition matrix.
+        emission: ``(N+2,)`` emission row.
+    """
+    back = np.argmax(delta[:, None] * transition, axis=0)
+    a = (delta @ transition) * emission
+    total = a.sum()
+    if not total > 0.0:
+        raise ValueError("forward step lost all probability mass (emission zero everywhere)")
+    return ViterbiStep(delta=a / total, backpointer=back, emission=emission)
+
+
 def viterbi_path(backpointers: list[npt.NDArray[np.int64]], last_delta: FloatArray) -> list[int]:
     """Most probable hidden-state sequence, one index per step (oldest first).
 

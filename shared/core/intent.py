@@ -10,6 +10,7 @@ import numpy.typing as npt
 from shared.core.actions import Action
 from shared.core.hmm import (
     emission_row,
+    forward_step,
     hidden_state_names,
     initial_delta,
     phi,
@@ -138,7 +139,8 @@ def update_belief(
     recent = (*belief.recent, o)[-model.hmm.window :]
     phi_value = phi(recent)
     emission = emission_row(o, phi_value, model.hmm)
-    vs = viterbi_step(belief.delta, model.transition, emission)
+    step = forward_step if model.hmm.inference == "forward" else viterbi_step
+    vs = step(belief.delta, model.transition, emission)
     return (
         Belief(delta=vs.delta, recent=recent, step=belief.step + 1),
         phi_value,

@@ -84,6 +84,9 @@ class HmmParams:
             before normalising (a tempered likelihood: > 1 sharper, < 1 softer).
         stay_holds_belief: Extension (off = the paper): a ``stay`` action is not evidence; the
             belief, the ``phi`` window and the step's probabilities stay as they were.
+        inference: ``"viterbi"`` (the paper: ``delta_t`` = the normalised Viterbi scores) or,
+            as an extension, ``"forward"``: the normalised forward probabilities
+            ``alpha_t ∝ (alpha_{t-1} T) * B'_t`` (every path summed instead of the best one).
     """
 
     goal_stay: float = 0.8
@@ -101,6 +104,7 @@ class HmmParams:
     observation_gain: float = 1.0
     emission_power: float = 1.0
     stay_holds_belief: bool = False
+    inference: str = "viterbi"
 
     def __post_init__(self) -> None:
         rows = {
@@ -111,6 +115,8 @@ class HmmParams:
         for name, total in rows.items():
             if not math.isclose(total, 1.0, abs_tol=1e-9):
                 raise ValueError(f"HMM transitions out of {name!r} sum to {total}, not 1")
+        if self.inference not in ("viterbi", "forward"):
+            raise ValueError(f"inference must be 'viterbi' or 'forward', got {self.inference!r}")
         if self.window < 1:
             raise ValueError(f"window must be >= 1, got {self.window}")
         if not 0.0 <= self.goal_switch <= 1.0:

@@ -7,6 +7,7 @@ from hypothesis.extra.numpy import arrays
 from shared.core import reference as ref
 from shared.core.hmm import (
     emission_row,
+    forward_step,
     hidden_state_names,
     initial_delta,
     phi,
@@ -157,3 +158,22 @@ def test_emission_power_tempers_the_row() -> None:
     ratio = emission_row(o, 0.9, HmmParams())[0] / emission_row(o, 0.9, HmmParams())[1]
     assert sharp[0] / sharp[1] == pytest.approx(ratio**2)
     assert soft[0] / soft[1] == pytest.approx(ratio**0.5)
+
+
+def test_forward_step_sums_over_predecessors() -> None:
+    delta = np.array([0.5, 0.1, 0.1, 0.25, 0.05])
+    emission = np.array([0.3, 0.1, 0.2, 0.35, 0.05])
+    got = forward_step(delta, PAPER_T, emission)
+    raw = np.array(
+        [sum(delta[j] * PAPER_T[j, i] for j in range(5)) * emission[i] for i in range(5)]
+    )
+    assert np.allclose(got.delta, raw / raw.sum())
+    assert got.backpointer.tolist() == viterbi_step(delta, PAPER_T, emission).backpointer.tolist()
+    # unlike Viterbi, unknown collects mass from every goal at once
+    assert got.delta[3] > viterbi_step(delta, PAPER_T, emission).delta[3]
+
+
+def test_inference_must_be_named() -> None:
+    assert HmmParams(inference="forward").inference == "forward"
+    with pytest.raises(ValueError, match="inference"):
+        HmmParams(inference="smoothing")

@@ -94,3 +94,30 @@ def test_stay_holds_belief_makes_a_pause_no_evidence(model: IntentModel) -> None
     assert track.belief.step == 5 and len(track.belief.recent) == 2  # stays not in the window
     assert est[-1].emission == pytest.approx(np.full(4, 0.25))
     assert est[-1].backpointer.tolist() == [0, 1, 2, 3]
+
+
+def test_forward_inference_equals_the_forward_filter_baseline(model: IntentModel) -> None:
+    from shared.evaluation.baselines import forward_filter
+
+    fwd = IntentModel(LAY, model.tables, HmmParams(inference="forward"))
+    walk = [
+        Pose(0.0, 0.5, 2.5, 0.0),
+        Pose(1.0, 2.5, 2.5, 0.0),
+        Pose(2.0, 3.5, 2.5, 0.0),
+        Pose(3.0, 3.5, 1.5, None),
+        Pose(4.0, 3.5, 0.5, None),
+        Pose(6.0, 3.5, 0.5, None),
+    ]
+    track, viterbi_track = new_track(fwd), new_track(model)
+    ests, vit = [], []
+    for pose in walk:
+        track, e, _ = advance(fwd, track, pose)
+        viterbi_track, v, _ = advance(model, viterbi_track, pose)
+        ests += e
+        vit += v
+    assert len(ests) >= 4
+    want = forward_filter(np.array([e.observation for e in ests]), HmmParams())
+    assert np.allclose(np.array([e.probabilities for e in ests]), want, rtol=0, atol=1e-12)
+    # same observations, different inference: the probabilities differ somewhere
+    assert [e.observation.tolist() for e in ests] == [v.observation.tolist() for v in vit]
+    assert not np.allclose([e.probabilities for e in ests], [v.probabilities for v in vit])

@@ -147,7 +147,7 @@ def test_warehouse_suite_and_report(small_warehouse: Layout, tmp_path: Path) -> 
     report = {"warehouse": section, "thor": evaluate_thor(tmp_path, variants, build_policy)}
     assert "not found" in report["thor"]["skipped"]
     text = report_markdown(report)
-    assert "Skipped" in text and "| engine (Viterbi) | g99 |" in text
+    assert "Skipped" in text and "| engine | g99 |" in text
     json.dumps(report)
     plot_accuracy(report, tmp_path / "a.png")
     assert (tmp_path / "a.png").stat().st_size > 1000

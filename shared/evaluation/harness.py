@@ -38,7 +38,7 @@ CHECKPOINTS = (0.25, 0.5, 0.75, 1.0)
 CURVE = tuple(round(0.05 * i, 2) for i in range(1, 21))
 METHODS = ("engine", "forward", "cost", "cost8")
 METHOD_LABELS = {
-    "engine": "engine (Viterbi)",
+    "engine": "engine",
     "forward": "engine, forward filter",
     "cost": "cost-based, 4-connected",
     "cost8": "cost-based, octile",

@@ -4,9 +4,11 @@ One command (after ``make install``)::
     .venv/bin/python bench/tracker_failover.py [--workers 200] [--rate-hz 10] [--rounds 3]
 
 Starts a router, the policy cache and two trackers (as ``bench/tracker_load.py`` does), lets W
-workers walk at R Hz, then kills one tracker with SIGKILL (no goodbye) and starts a fresh one,
-``--rounds`` times. For every worker the killed tracker held it measures the gap between the
-kill and the next estimate (the survivor's), and checks that ``seq`` went on without a reset.
+workers walk at R Hz, then kills one tracker with SIGKILL (no goodbye; with ``--hang``, SIGSTOP:
+a hung process whose connection stays open, found out by the session lease) and starts a
+fresh one, ``--rounds`` times. For every worker the killed tracker held it measures the gap
+between the kill and the next estimate (the survivor's), and checks that ``seq`` went on
+without a reset.
 The baseline in the same run is the gap between two consecutive estimates of the same workers
 before the kill (their normal spacing), so the ratio is what a fail-over adds.
 """
@@ -66,6 +68,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=200)
     parser.add_argument("--rate-hz", type=float, default=10.0)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument(
+        "--hang", action="store_true", help="SIGSTOP the tracker (hung: no connection reset)"
+    )
     args = parser.parse_args()
     stack = Stack(2, None)
     stop = threading.Event()
@@ -117,10 +122,14 @@ def run(
         victim = trackers[rnd % 2]
         name = f"bench-t{rnd % 2}"
         moved = [w for w, inst in owners.items() if inst == name]
-        victim.send_signal(signal.SIGKILL)
+        victim.send_signal(signal.SIGSTOP if args.hang else signal.SIGKILL)
         killed = time.monotonic()
-        victim.wait()
+        if not args.hang:
+            victim.wait()
         time.sleep(4.0)
+        if args.hang:
+            victim.send_signal(signal.SIGKILL)
+            victim.wait()
         series = est.per_worker()
         for w in moved:
             before = [(t, s) for t, s in series.get(w, []) if t <= killed]
@@ -134,7 +143,8 @@ def run(
         trackers[rnd % 2] = stack.restart_tracker(rnd % 2)
         time.sleep(4.0)
     g, sp = np.array(gaps) * 1000, np.array(spacing) * 1000
-    print(f"workers {args.workers} at {args.rate_hz} Hz, two trackers, {args.rounds} kills")
+    how = "SIGSTOP (hung)" if args.hang else "SIGKILL"
+    print(f"workers {args.workers} at {args.rate_hz} Hz, two trackers, {args.rounds} x {how}")
     print(
         f"kill -> next estimate: p50 {np.percentile(g, 50):.0f} ms, max {g.max():.0f} ms "
         f"({g.size} workers; target < 3,000 ms: {3000 / g.max():.1f}x margin)"

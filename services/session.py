@@ -16,14 +16,22 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """Where the embedded router listens by default and the services connect by default."""
 
 
+LEASE_MS = 2000
+"""Lease a service's session announces: a process that stops answering (hung, stopped, cut
+off) loses its session, and its liveliness tokens, about 1.5 s later instead of the default
+10 s, so that a hung tracker's workers continue elsewhere within 3 s. Keep-alives are sent by
+zenoh's own threads (four per lease), not by Python code, so a busy service keeps its lease."""
+
+
 def client_config(connect: Sequence[str]) -> zenoh.Config:
     """A client session's config: explicit endpoints, multicast scouting off, wait for the router
-    at most one second."""
+    at most one second, a 2-second lease (:data:`LEASE_MS`)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("client"))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/timeout_ms", "1000")
+    conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
     return conf
 
 

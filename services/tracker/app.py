@@ -23,6 +23,7 @@ When the active layout or its tables change, every track is carried over
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import threading
@@ -354,21 +355,40 @@ class TrackerService:
         worker = self.keys.worker_of(str(sample.key_expr), "intent")
         if worker is None or sample.kind != zenoh.SampleKind.PUT or not self.same_pool(sample):
             return
+        payload = sample.payload.to_bytes()
         if worker in self.tracks:
             # another tracker published for a worker tracked here: its view of the members
-            # lags ours; counted, never silently
+            # lags ours (counted), or it has gone further than we have (below)
             self.counters["foreign_intents_for_tracked"] += 1
-            return
-        self.buffer_of(worker, time.monotonic()).intents.append(sample.payload.to_bytes())
+            if not self.stale_if_behind(worker, payload):
+                return
+        self.buffer_of(worker, time.monotonic()).intents.append(payload)
+
+    def stale_if_behind(self, worker: str, payload: bytes) -> bool:
+        """Drop this tracker's track of ``worker`` when another tracker published a later
+        ``seq`` for it (this one was stopped or cut off meanwhile and its state is stale); the
+        next pose takes the worker over from the newer state. True if the track was dropped."""
+        theirs = seq_of(payload)
+        if theirs is None or theirs <= self.seq.get(worker, 0):
+            return False
+        self.tracks.pop(worker, None)
+        self.seq.pop(worker, None)
+        self.latest.pop(worker, None)
+        self.last_seen.pop(worker, None)
+        self.drop_token(worker)
+        self.counters["tracks_found_stale"] += 1
+        log.warning("dropped the stale track of %s (another tracker is at seq %d)", worker, theirs)
+        return True
 
     def on_handover(self, sample: zenoh.Sample) -> None:
         """Another tracker let a worker go: keep its state for the take-over."""
         worker = self.keys.worker_of(str(sample.key_expr), "handover")
-        if worker is None or sample.kind != zenoh.SampleKind.PUT or worker in self.tracks:
+        if worker is None or sample.kind != zenoh.SampleKind.PUT or not self.same_pool(sample):
             return
-        if not self.same_pool(sample):
+        payload = sample.payload.to_bytes()
+        if worker in self.tracks and not self.stale_if_behind(worker, payload):
             return
-        self.buffer_of(worker, time.monotonic()).handover = sample.payload.to_bytes()
+        self.buffer_of(worker, time.monotonic()).handover = payload
 
     def on_expired(self, sample: zenoh.Sample) -> None:
         """Another tracker expired a worker: forget its estimates (a new track starts)."""
@@ -691,6 +711,15 @@ class TrackerService:
             for entity in entities:
                 entity.undeclare()  # type: ignore[no-untyped-call]
             log.info("stopped; counters %s", dict(self.counters))
+
+
+def seq_of(payload: bytes) -> int | None:
+    """The ``seq`` of an estimate or hand-over payload (``None`` if it has none)."""
+    try:
+        seq = json.loads(payload).get("seq")
+    except (ValueError, AttributeError):
+        return None
+    return seq if isinstance(seq, int) else None
 
 
 def decode_pose(payload: bytes) -> PoseSample:

@@ -4,6 +4,7 @@ processes around a real router on loopback."""
 from __future__ import annotations
 
 import json
+import signal
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -169,6 +170,43 @@ def test_two_trackers_share_workers_hand_over_and_survive_kill_9(bus: Bus) -> No
             t1.stop()
         if t2 is not None:
             assert t2.stop() == 0, t2.log()
+
+
+def test_a_hung_tracker_loses_its_workers_within_3_s(bus: Bus) -> None:
+    """SIGSTOP (a hung process keeps its TCP connection): the 2 s lease expires its session,
+    the survivor takes its workers over from their last estimates."""
+    want = paper_records()
+    both = {"so-h1", "so-h2"}
+    candidates = [f"hw{i}" for i in range(40)]
+    hung_workers = [w for w in candidates if owner(w, both) == "so-h1"][:2]
+    workers = hung_workers + [w for w in candidates if owner(w, both) == "so-h2"][:2]
+    h1 = tracker(bus, "so-h1")
+    h2 = tracker(bus, "so-h2")
+    try:
+        publish_rows(bus.session, workers, range(0, 12))
+        expected_owners = {w: [owner(w, both)] for w in workers}
+        wait_until("both trackers", lambda: tracked(bus.session) == expected_owners)
+        time.sleep(0.3)
+        h1.popen.send_signal(signal.SIGSTOP)
+        stopped_at = time.monotonic()
+        publish_rows(bus.session, workers, range(12, len(ROWS)), pause_s=0.1)
+
+        def complete() -> bool:
+            return all(
+                len(by_seq(bus.intents.items(K.worker_intent(w)))) >= len(want) for w in workers
+            )
+
+        wait_until("every worker's estimates", complete)
+        for w in workers:
+            replay_fields_equal(by_seq(bus.intents.items(K.worker_intent(w))), want)
+        for w in hung_workers:
+            after = [t for t, _ in bus.intents.timed(K.worker_intent(w)) if t > stopped_at]
+            assert after and after[0] - stopped_at < 3.0
+        assert tracked(bus.session) == {w: ["so-h2"] for w in workers}
+    finally:
+        h1.popen.kill()  # never resumed: a resumed one would rejoin (see docs/contract.md)
+        h1.popen.wait()
+        assert h2.stop() == 0, h2.log()
 
 
 def test_a_tracker_that_stops_cleanly_hands_its_workers_over(bus: Bus) -> None:

@@ -68,6 +68,12 @@ POSE_BATCH = 256
 CONTROL_BATCH = 64
 TOKENS_PER_ITERATION = 8
 SWEEP_PERIOD_S = 0.5
+STALL_S = 1.0
+"""A pass of the loop this much later than the previous one means the process was stopped or
+starved: long enough for the router to expire the session (lease 2 s) soon after."""
+STALL_GRACE_S = 2.5
+"""After a stall, workers are taken over again this much later (the session reconnects within
+about 1.5 s and the other trackers let go)."""
 
 
 class TrackerService:
@@ -103,6 +109,7 @@ class TrackerService:
         self.acquiring: dict[str, float] = {}
         self.resumed: set[str] = set()  # resumed since the last tables arrived
         self.pools: dict[str, set[str]] = {}  # live tracker instances of every pool
+        self.prefill_due = False  # ask the live trackers again before the next take-over
         self.held: deque[tuple[str, str, PoseSample, bytes]] = deque()
         self._pose_workers: dict[str, str | None] = {}
         # what this tracker publishes carries its pool as a zenoh attachment, so that trackers
@@ -480,11 +487,34 @@ class TrackerService:
         if n:
             log.info("received the last estimates of %d workers from the live trackers", n)
 
+    def on_stall(self, stalled_s: float, now: float) -> None:
+        """The loop did not run for ``stalled_s`` (the process was stopped or starved): the
+        router may have expired this session, and other trackers may have taken its workers
+        over and gone on. Let every track go, without a hand-over (the state may be stale), and
+        take each worker over again once the session is back: from the newest state the live
+        trackers hold (asked again) or, if nobody went on, from this tracker's own."""
+        log.warning("the loop stalled for %.1f s: re-taking every worker over", stalled_s)
+        self.counters["stalls"] += 1
+        for worker in list(self.tracks):
+            self.tracks.pop(worker)
+            self.seq.pop(worker, None)
+            buf = self.buffer_of(worker, self.last_seen.pop(worker, now))
+            latest = self.latest.pop(worker, None)
+            if latest is not None:
+                buf.intents.append(latest)
+            self.drop_token(worker)
+            self.acquiring[worker] = now + STALL_GRACE_S
+        self.settled_at = now + STALL_GRACE_S
+        self.prefill_due = True
+
     def take_over_due(self, now: float) -> None:
         """Take over the workers whose hand-over time has come. Without tables, their kept
         poses join the held ones (bounded, drops reported) while the state to resume from stays
         in their buffer: the first held pose tracked takes the worker over from that state, and
         held poses the state already includes are skipped."""
+        if self.prefill_due:
+            self.prefill_due = False
+            self.prefill()
         for worker, due in list(self.acquiring.items()):
             if now < due:
                 continue
@@ -655,11 +685,14 @@ class TrackerService:
             (intents, self.on_intent),
         ]
         entities = (poses, intents, expired, handovers, active, status, queries, members, alive)
-        next_stats = next_check = time.monotonic()
+        next_stats = next_check = last_pass = time.monotonic()
         idle_wait = IDLE_WAIT_MIN_S
         try:
             while not stop.is_set():
                 busy = False
+                now = time.monotonic()
+                if now - last_pass > STALL_S:  # the time between passes, not our own work
+                    self.safely(self.on_stall, now - last_pass, now)
                 for source, handle in sources:
                     for _ in range(CONTROL_BATCH):
                         item = source.try_recv()
@@ -691,6 +724,7 @@ class TrackerService:
                 if self.tokens_due:
                     busy = True
                     self.safely(self.declare_tokens, TOKENS_PER_ITERATION)
+                last_pass = time.monotonic()
                 if busy:
                     idle_wait = IDLE_WAIT_MIN_S
                 else:

@@ -209,6 +209,44 @@ def test_a_hung_tracker_loses_its_workers_within_3_s(bus: Bus) -> None:
         assert h2.stop() == 0, h2.log()
 
 
+def test_a_hung_tracker_that_comes_back_takes_its_workers_back_consistently(bus: Bus) -> None:
+    """SIGSTOP, the survivor takes over, SIGCONT: the returning tracker notices its stall,
+    lets every track go and takes its workers back from the survivor's newer states. No seq is
+    ever published with two different contents, and every walk still equals replay's."""
+    want = paper_records()
+    both = {"so-b1", "so-b2"}
+    candidates = [f"bw{i}" for i in range(40)]
+    workers = [w for w in candidates if owner(w, both) == "so-b1"][:2]
+    workers += [w for w in candidates if owner(w, both) == "so-b2"][:2]
+    expected_owners = {w: [owner(w, both)] for w in workers}
+    b1 = tracker(bus, "so-b1")
+    b2 = tracker(bus, "so-b2")
+    try:
+        publish_rows(bus.session, workers, range(0, 10))
+        wait_until("both trackers", lambda: tracked(bus.session) == expected_owners)
+        b1.popen.send_signal(signal.SIGSTOP)
+        publish_rows(bus.session, workers, range(10, 20), pause_s=0.3)  # 3 s: b2 takes over
+        assert tracked(bus.session) == {w: ["so-b2"] for w in workers}
+        b1.popen.send_signal(signal.SIGCONT)
+        wait_until("b1 back", lambda: tracked(bus.session) == expected_owners, timeout_s=20)
+        publish_rows(bus.session, workers, range(20, len(ROWS)), pause_s=0.1)
+
+        def complete() -> bool:
+            return all(
+                len(by_seq(bus.intents.items(K.worker_intent(w)))) >= len(want) for w in workers
+            )
+
+        wait_until("every worker's estimates", complete)
+        for w in workers:  # by_seq also checks that a repeated seq has the same content
+            replay_fields_equal(by_seq(bus.intents.items(K.worker_intent(w))), want)
+        assert stats(bus.session, "so-b1")["stalls"] >= 1
+    finally:
+        if b1.popen.poll() is None:
+            b1.popen.send_signal(signal.SIGCONT)
+            assert b1.stop() == 0, b1.log()
+        assert b2.stop() == 0, b2.log()
+
+
 def test_a_tracker_that_stops_cleanly_hands_its_workers_over(bus: Bus) -> None:
     want = paper_records()
     both = {"so-c1", "so-c2"}

@@ -16,32 +16,36 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """Where the embedded router listens by default and the services connect by default."""
 
 
-LEASE_MS = 2000
-"""Lease a service's session announces: a process that stops answering (hung, stopped, cut
-off) loses its session, and its liveliness tokens, about 1.5 s later instead of the default
-10 s, so that a hung tracker's workers continue elsewhere within 3 s. Keep-alives are sent by
-zenoh's own threads (four per lease), not by Python code, so a busy service keeps its lease."""
+TRACKER_LEASE_MS = 2000
+"""Lease a tracker's sessions announce: a tracker that stops answering (hung, stopped, cut
+off) loses its sessions, and its liveliness tokens, about 1.5 s later instead of zenoh's default
+10 s, so that its workers continue elsewhere within 3 s. Keep-alives are sent by zenoh's own
+threads (four per lease), not by Python code, so a busy tracker keeps its lease; the other
+services keep zenoh's default."""
 
 
-def client_config(connect: Sequence[str]) -> zenoh.Config:
+def client_config(connect: Sequence[str], lease_ms: int | None = None) -> zenoh.Config:
     """A client session's config: explicit endpoints, multicast scouting off, wait for the router
-    at most one second, a 2-second lease (:data:`LEASE_MS`)."""
+    at most one second; ``lease_ms`` replaces zenoh's default lease (10 s)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("client"))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/timeout_ms", "1000")
-    conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    if lease_ms is not None:
+        conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     return conf
 
 
-def open_session(connect: Sequence[str], stop: threading.Event) -> zenoh.Session | None:
+def open_session(
+    connect: Sequence[str], stop: threading.Event, lease_ms: int | None = None
+) -> zenoh.Session | None:
     """A client session, retried every second until a router answers; ``None`` if ``stop`` is
     set first (so a signal during start-up is honoured)."""
     logged = False
     while not stop.is_set():
         try:
-            return zenoh.open(client_config(connect))
+            return zenoh.open(client_config(connect, lease_ms))
         except zenoh.ZError as exc:
             if not logged:
                 logging.getLogger("aislesight").info("waiting for a router: %s", exc)

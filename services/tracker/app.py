@@ -774,11 +774,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = load_settings(argv, os.environ)
     configure_logging()
     stop = stop_on_signals()
-    session = open_session(settings.connect, stop)
+    session = open_session(settings.connect, stop, settings.lease_ms)
     if session is None:
         return 0
     try:
-        presence = open_session(settings.connect, stop)
+        presence = open_session(settings.connect, stop, settings.lease_ms)
         if presence is None:
             return 0
         try:

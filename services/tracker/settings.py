@@ -6,7 +6,7 @@ import argparse
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from services.session import DEFAULT_ENDPOINT, default_instance
+from services.session import DEFAULT_ENDPOINT, TRACKER_LEASE_MS, default_instance
 from shared.keys import KeySpace, check_id, root_for
 
 DEFAULT_CONNECT = DEFAULT_ENDPOINT
@@ -33,6 +33,7 @@ class Settings:
         handover_grace_s: After the set of live trackers changes, a worker that moves to this
             instance is taken over this much later (its previous owner, if alive, has let go).
         handover_poses: Poses kept per worker tracked elsewhere, replayed on take-over.
+        lease_ms: zenoh session lease: how soon a hung tracker loses its workers.
         parent_pid: Stop when this process is gone (set by ``aislesight up``).
     """
 
@@ -48,6 +49,7 @@ class Settings:
     worker_ttl_s: float = 30.0
     handover_grace_s: float = 0.3
     handover_poses: int = 64
+    lease_ms: int = TRACKER_LEASE_MS
     parent_pid: int | None = None
 
 
@@ -82,6 +84,12 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--handover-grace-s", type=float, default=0.3)
     p.add_argument("--handover-poses", type=int, default=64)
+    p.add_argument(
+        "--lease-ms",
+        type=int,
+        default=TRACKER_LEASE_MS,
+        help=f"zenoh session lease (default {TRACKER_LEASE_MS}; zenoh's own is 10000)",
+    )
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
     return p
 
@@ -103,6 +111,8 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
             p.error("AISLESIGHT_WORKER_TTL_S must be a number of seconds")
     if not ttl > 0:
         p.error("--worker-ttl-s must be > 0")
+    if args.lease_ms < 500:
+        p.error("--lease-ms must be >= 500")
     if args.handover_grace_s < 0 or args.handover_poses < 1:
         p.error("--handover-grace-s must be >= 0 and --handover-poses >= 1")
     return Settings(
@@ -120,5 +130,6 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         worker_ttl_s=ttl,
         handover_grace_s=args.handover_grace_s,
         handover_poses=args.handover_poses,
+        lease_ms=args.lease_ms,
         parent_pid=args.parent_pid,
     )

@@ -281,15 +281,22 @@ class TrackerService:
             self.handle(worker, key, payload)
         return self.tracks[worker]
 
-    def release(self, worker: str) -> None:
-        """Stop tracking a worker that now belongs to another tracker: publish its state for
-        the new owner, keep what a take-over back would need."""
+    def let_go(self, worker: str, now: float) -> tuple[Track, int, WorkerBuffer]:
+        """Forget a tracked worker's track (its token too) and keep its last estimate in its
+        buffer, as for any worker tracked elsewhere. Returns ``(track, seq, buffer)``."""
         track = self.tracks.pop(worker)
         seq = self.seq.pop(worker, 0)
-        buf = self.buffer_of(worker, self.last_seen.pop(worker, time.monotonic()))
+        buf = self.buffer_of(worker, self.last_seen.pop(worker, now))
         latest = self.latest.pop(worker, None)
         if latest is not None:
             buf.intents.append(latest)
+        self.drop_token(worker)
+        return track, seq, buf
+
+    def release(self, worker: str) -> None:
+        """Stop tracking a worker that now belongs to another tracker: publish its state for
+        the new owner, keep what a take-over back would need."""
+        track, seq, buf = self.let_go(worker, time.monotonic())
         if self.track_layout is not None and self.track_goals is not None:
             body = encode(
                 TrackHandover(
@@ -304,7 +311,6 @@ class TrackerService:
             buf.handover = body
             key = self.keys.worker_handover(worker)
             self.session.put(key, body, encoding=JSON, attachment=self.pool_tag)
-        self.drop_token(worker)
         self.counters["workers_released"] += 1
 
     def expire(self, worker: str, reason: str, now: float) -> None:
@@ -378,11 +384,7 @@ class TrackerService:
         theirs = seq_of(payload)
         if theirs is None or theirs <= self.seq.get(worker, 0):
             return False
-        self.tracks.pop(worker, None)
-        self.seq.pop(worker, None)
-        self.latest.pop(worker, None)
-        self.last_seen.pop(worker, None)
-        self.drop_token(worker)
+        self.let_go(worker, time.monotonic())  # the newer state is appended after ours
         self.counters["tracks_found_stale"] += 1
         log.warning("dropped the stale track of %s (another tracker is at seq %d)", worker, theirs)
         return True
@@ -496,13 +498,7 @@ class TrackerService:
         log.warning("the loop stalled for %.1f s: re-taking every worker over", stalled_s)
         self.counters["stalls"] += 1
         for worker in list(self.tracks):
-            self.tracks.pop(worker)
-            self.seq.pop(worker, None)
-            buf = self.buffer_of(worker, self.last_seen.pop(worker, now))
-            latest = self.latest.pop(worker, None)
-            if latest is not None:
-                buf.intents.append(latest)
-            self.drop_token(worker)
+            self.let_go(worker, now)
             self.acquiring[worker] = now + STALL_GRACE_S
         self.settled_at = now + STALL_GRACE_S
         self.prefill_due = True

@@ -122,15 +122,34 @@ def tracked(session: zenoh.Session) -> dict[str, list[str]]:
     return out
 
 
+def split_workers(prefix: str, a: str, b: str, n: int) -> tuple[list[str], list[str]]:
+    """``n`` worker ids that tracker ``a`` owns and ``n`` that ``b`` owns, with both live."""
+    candidates = [f"{prefix}{i}" for i in range(40)]
+    return (
+        [w for w in candidates if owner(w, {a, b}) == a][:n],
+        [w for w in candidates if owner(w, {a, b}) == b][:n],
+    )
+
+
+def assert_every_walk_equals_replay(
+    bus: Bus, workers: list[str], want: list[dict[str, Any]]
+) -> None:
+    """Wait for every worker's whole walk, then compare it, deduplicated by seq, with replay."""
+
+    def complete() -> bool:
+        return all(len(by_seq(bus.intents.items(K.worker_intent(w)))) >= len(want) for w in workers)
+
+    wait_until("every worker's estimates", complete)
+    for w in workers:
+        replay_fields_equal(by_seq(bus.intents.items(K.worker_intent(w))), want)
+
+
 def test_two_trackers_share_workers_hand_over_and_survive_kill_9(bus: Bus) -> None:
     """t1 alone; t2 joins mid-walk (half the workers move to it); t1 is killed with SIGKILL
     (its workers continue on t2 within 3 s). Every worker's estimates, deduplicated by seq,
     equal ``replay``'s exactly: nothing dropped, nothing tracked twice, no reset."""
     want = paper_records()
-    both = {"so-t1", "so-t2"}
-    candidates = [f"sw{i}" for i in range(40)]
-    on_t1 = [w for w in candidates if owner(w, both) == "so-t1"][:3]
-    on_t2 = [w for w in candidates if owner(w, both) == "so-t2"][:3]
+    on_t1, on_t2 = split_workers("sw", "so-t1", "so-t2", 3)
     workers = on_t1 + on_t2
     t1 = tracker(bus, "so-t1", "--handover-grace-s", "0.3")
     t2: Proc | None = None
@@ -147,15 +166,7 @@ def test_two_trackers_share_workers_hand_over_and_survive_kill_9(bus: Bus) -> No
         killed_at = time.monotonic()
         t1.popen.wait()
         publish_rows(bus.session, workers, range(24, len(ROWS)))
-
-        def complete() -> bool:
-            return all(
-                len(by_seq(bus.intents.items(K.worker_intent(w)))) >= len(want) for w in workers
-            )
-
-        wait_until("every worker's estimates", complete)
-        for w in workers:
-            replay_fields_equal(by_seq(bus.intents.items(K.worker_intent(w))), want)
+        assert_every_walk_equals_replay(bus, workers, want)
         for w in on_t1:  # continued on t2, well within 3 s of the kill
             timed = bus.intents.timed(K.worker_intent(w))
             first_after = min(t for t, v in timed[before[w] :] if t > killed_at)
@@ -177,9 +188,8 @@ def test_a_hung_tracker_loses_its_workers_within_3_s(bus: Bus) -> None:
     the survivor takes its workers over from their last estimates."""
     want = paper_records()
     both = {"so-h1", "so-h2"}
-    candidates = [f"hw{i}" for i in range(40)]
-    hung_workers = [w for w in candidates if owner(w, both) == "so-h1"][:2]
-    workers = hung_workers + [w for w in candidates if owner(w, both) == "so-h2"][:2]
+    hung_workers, others = split_workers("hw", "so-h1", "so-h2", 2)
+    workers = hung_workers + others
     h1 = tracker(bus, "so-h1")
     h2 = tracker(bus, "so-h2")
     try:
@@ -190,15 +200,7 @@ def test_a_hung_tracker_loses_its_workers_within_3_s(bus: Bus) -> None:
         h1.popen.send_signal(signal.SIGSTOP)
         stopped_at = time.monotonic()
         publish_rows(bus.session, workers, range(12, len(ROWS)), pause_s=0.1)
-
-        def complete() -> bool:
-            return all(
-                len(by_seq(bus.intents.items(K.worker_intent(w)))) >= len(want) for w in workers
-            )
-
-        wait_until("every worker's estimates", complete)
-        for w in workers:
-            replay_fields_equal(by_seq(bus.intents.items(K.worker_intent(w))), want)
+        assert_every_walk_equals_replay(bus, workers, want)
         for w in hung_workers:
             after = [t for t, _ in bus.intents.timed(K.worker_intent(w)) if t > stopped_at]
             assert after and after[0] - stopped_at < 3.0
@@ -215,9 +217,8 @@ def test_a_hung_tracker_that_comes_back_takes_its_workers_back_consistently(bus:
     ever published with two different contents, and every walk still equals replay's."""
     want = paper_records()
     both = {"so-b1", "so-b2"}
-    candidates = [f"bw{i}" for i in range(40)]
-    workers = [w for w in candidates if owner(w, both) == "so-b1"][:2]
-    workers += [w for w in candidates if owner(w, both) == "so-b2"][:2]
+    first, second = split_workers("bw", "so-b1", "so-b2", 2)
+    workers = first + second
     expected_owners = {w: [owner(w, both)] for w in workers}
     b1 = tracker(bus, "so-b1")
     b2 = tracker(bus, "so-b2")
@@ -230,15 +231,7 @@ def test_a_hung_tracker_that_comes_back_takes_its_workers_back_consistently(bus:
         b1.popen.send_signal(signal.SIGCONT)
         wait_until("b1 back", lambda: tracked(bus.session) == expected_owners, timeout_s=20)
         publish_rows(bus.session, workers, range(20, len(ROWS)), pause_s=0.1)
-
-        def complete() -> bool:
-            return all(
-                len(by_seq(bus.intents.items(K.worker_intent(w)))) >= len(want) for w in workers
-            )
-
-        wait_until("every worker's estimates", complete)
-        for w in workers:  # by_seq also checks that a repeated seq has the same content
-            replay_fields_equal(by_seq(bus.intents.items(K.worker_intent(w))), want)
+        assert_every_walk_equals_replay(bus, workers, want)  # repeated seqs: same content
         assert stats(bus.session, "so-b1")["stalls"] >= 1
     finally:
         if b1.popen.poll() is None:
@@ -250,9 +243,8 @@ def test_a_hung_tracker_that_comes_back_takes_its_workers_back_consistently(bus:
 def test_a_tracker_that_stops_cleanly_hands_its_workers_over(bus: Bus) -> None:
     want = paper_records()
     both = {"so-c1", "so-c2"}
-    candidates = [f"cw{i}" for i in range(40)]
-    workers = [w for w in candidates if owner(w, both) == "so-c1"][:2]
-    workers += [w for w in candidates if owner(w, both) == "so-c2"][:2]
+    first, second = split_workers("cw", "so-c1", "so-c2", 2)
+    workers = first + second
     c1 = tracker(bus, "so-c1")
     c2 = tracker(bus, "so-c2")
     try:
@@ -261,15 +253,7 @@ def test_a_tracker_that_stops_cleanly_hands_its_workers_over(bus: Bus) -> None:
         wait_until("both trackers", lambda: tracked(bus.session) == expected_owners)
         assert c2.stop() == 0, c2.log()  # SIGTERM: leaves the pool, publishes hand-overs
         publish_rows(bus.session, workers, range(15, len(ROWS)))
-
-        def complete() -> bool:
-            return all(
-                len(by_seq(bus.intents.items(K.worker_intent(w)))) >= len(want) for w in workers
-            )
-
-        wait_until("every worker's estimates", complete)
-        for w in workers:
-            replay_fields_equal(by_seq(bus.intents.items(K.worker_intent(w))), want)
+        assert_every_walk_equals_replay(bus, workers, want)
         counters = stats(bus.session, "so-c1")
         assert counters["workers_resumed_from_handover"] == 2, counters
         assert tracked(bus.session) == {w: ["so-c1"] for w in workers}

@@ -58,7 +58,22 @@ def test_paper_astar_agrees_on_length_and_visible_count(lay: Layout) -> None:
             ours = vision_path(lay, params, g, s)
             paper = ref.paper_astar(lay, params, state, goal.cell)
             assert len(ours) == len(paper) == max(0, int(dist[g, s // 8]))
-            assert sum(c in seen for c in ours) == sum(c in seen for c in paper)
+            # ours is the exhaustive optimum (test above); the paper's heuristic, reduced on
+            # visible tiles, is inconsistent, so its A* can settle for fewer (see below)
+            assert sum(c in seen for c in ours) >= sum(c in seen for c in paper)
+
+
+def test_the_papers_astar_can_miss_the_most_visible_shortest_path() -> None:
+    lay = layout_from_rows(["##..", ".#..", ".##.", "#..."], {"g": (1, 0)})
+    params = ModelParams()
+    state = (2, 3, 0)  # facing east at the top
+    s = lay.state_of(*state)
+    seen = ref.visible(lay, params, state)
+    ours = vision_path(lay, params, 0, s)
+    paper = ref.paper_astar(lay, params, state, (1, 0))
+    assert ours == ref.vision_path(lay, params, state, (1, 0))  # the exhaustive optimum
+    assert len(ours) == len(paper) == 6
+    assert sum(c in seen for c in ours) == 2 and sum(c in seen for c in paper) == 1
 
 
 @settings(max_examples=25, deadline=None)

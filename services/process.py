@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import logging
 import os
 import signal
@@ -18,12 +19,21 @@ def configure_logging() -> None:
     )
 
 
+SHUTDOWN_DUMP_S = 10.0
+"""A service still running this long after SIGINT/SIGTERM writes every thread's stack to
+stderr (once), so that a stuck shutdown says where it is stuck."""
+
+
 def stop_on_signals() -> threading.Event:
     """An event that SIGINT and SIGTERM set (the service loop then closes everything)."""
     stop = threading.Event()
 
     def handler(signum: int, frame: object) -> None:
-        stop.set()
+        if not stop.is_set():
+            faulthandler.dump_traceback_later(SHUTDOWN_DUMP_S, exit=False)
+        # not ``stop.set()`` here: the handler runs on the main thread, which may be inside
+        # ``stop.wait()`` holding the event's lock, and would deadlock on it
+        threading.Thread(target=stop.set, name="stop", daemon=True).start()
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)

@@ -10,13 +10,13 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
 import zenoh
 
 from services.cli.policy_cmd import default_cache_dir
+from services.process import stop_on_signals
 from services.session import DEFAULT_ENDPOINT
 from shared.keys import KeySpace, root_for
 from shared.layout_file import LayoutFileError, load_layout
@@ -132,13 +132,7 @@ def run(args: argparse.Namespace) -> int:
     except (LayoutFileError, ValueError) as exc:
         print(f"aislesight up: {exc}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = stop_on_signals()
     cache_dir = args.cache_dir or default_cache_dir()
     children: dict[str, subprocess.Popen[bytes]] = {}
     status = 0

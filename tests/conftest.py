@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+from hypothesis import settings
+
+# property tests draw new examples on every run; with AISLESIGHT_HYPOTHESIS=ci (set by .ci/run)
+# they draw the same ones every time, so a landing run is reproducible
+settings.register_profile("ci", derandomize=True)
+if os.environ.get("AISLESIGHT_HYPOTHESIS") == "ci":
+    settings.load_profile("ci")
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
-from shared.core.actions import Action
+from shared.core.actions import N_ACTIONS_8, Action
 from shared.core.hmm import (
     emission_row,
     forward_step,
@@ -61,6 +61,11 @@ class IntentModel:
         t = transition_matrix(len(self.layout.goals), self.hmm)
         t.setflags(write=False)
         object.__setattr__(self, "transition", t)
+
+    @property
+    def connectivity(self) -> int:
+        """Move connectivity of the tables: 4 (seven actions, the paper) or 8 (eleven)."""
+        return 8 if self.tables.q.shape[2] == N_ACTIONS_8 else 4
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -215,7 +220,9 @@ def advance(
         ``(track, estimates, rejection)``: one estimate per recognised action, in order. On
         rejection the track is returned unchanged.
     """
-    motion, steps, rejection = ingest_pose(model.layout, model.tracking, track.motion, pose)
+    motion, steps, rejection = ingest_pose(
+        model.layout, model.tracking, track.motion, pose, model.connectivity
+    )
     if rejection is not None:
         return track, [], rejection
     belief = track.belief

@@ -235,3 +235,29 @@ def neighbour_table(layout: Layout) -> IntArray:
         layout._cache["neighbours"] = table
         cached = table
     return cached  # type: ignore[return-value]
+
+
+def diagonal_neighbour_table(layout: Layout) -> IntArray:
+    """``(C, 4)`` int: the free diagonal neighbour of each cell for ``up_right, up_left,
+    down_right, down_left``, or -1.
+
+    A diagonal neighbour counts only when both cells it passes between are free too (no corner
+    cutting), as in the Moving AI benchmarks' octile grids.
+    """
+    cached = layout._cache.get("diagonal_neighbours")
+    if cached is None:
+        nbr = neighbour_table(layout)
+        up, down, left, right = nbr[:, 0], nbr[:, 1], nbr[:, 2], nbr[:, 3]
+        table = np.full((layout.n_cells, 4), -1, dtype=np.int64)
+        for a, (vert, horiz, h_idx) in enumerate(
+            ((up, right, 3), (up, left, 2), (down, right, 3), (down, left, 2))
+        ):
+            ok = (vert >= 0) & (horiz >= 0)
+            # the diagonal cell is the horizontal neighbour of the vertical neighbour
+            target = np.full(layout.n_cells, -1, dtype=np.int64)
+            target[ok] = nbr[vert[ok], h_idx]
+            table[:, a] = target
+        table.setflags(write=False)
+        layout._cache["diagonal_neighbours"] = table
+        cached = table
+    return cached  # type: ignore[return-value]

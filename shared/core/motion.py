@@ -9,7 +9,9 @@ and to the nearest of the 8 headings. Rules (documented in ``docs/model.md``):
   therefore never flaps.
 * **Decomposition.** A change of discrete state becomes the turns first (shortest direction; a
   half turn goes counter-clockwise), then the moves of the shortest 4-connected walk through free
-  cells (ties broken by the order ``up, down, left, right``).
+  cells (ties broken by the order ``up, down, left, right``). With connectivity 8 (the
+  extension) the walk is 8-connected, diagonal moves after the four others in the tie order
+  and never cutting a rack's corner.
 * **Stay.** No change for ``stay_after_s`` becomes one ``stay``; a longer gap becomes one
   ``stay`` per whole interval, at most ``max_stays_per_gap``.
 * **Rejection.** Non-finite values, time not increasing, a pose off the map or inside a rack,
@@ -26,7 +28,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from shared.core.actions import MOVE_DELTAS, MOVES, Action
+from shared.core.actions import Action, move_deltas
 from shared.core.layout import N_HEADINGS, Layout
 from shared.core.params import TrackingParams
 
@@ -188,19 +190,32 @@ def turn_actions(k0: int, k1: int) -> list[Action]:
     return [Action.TURN_CW] * (N_HEADINGS - ccw)
 
 
-def walk_actions(
-    layout: Layout, a: tuple[int, int], b: tuple[int, int], max_len: int
-) -> list[Action] | None:
-    """Shortest 4-connected walk through free cells from ``a`` to ``b`` as move actions.
+def _can_move(layout: Layout, cell: tuple[int, int], dx: int, dy: int) -> bool:
+    """The move from ``cell`` by ``(dx, dy)`` ends on a free cell; a diagonal move also needs
+    both cells it passes between free (no corner cutting)."""
+    x, y = cell
+    if not layout.is_free(x + dx, y + dy):
+        return False
+    return dx == 0 or dy == 0 or (layout.is_free(x + dx, y) and layout.is_free(x, y + dy))
 
-    Breadth-first with neighbours in the order ``up, down, left, right`` (so the walk is
-    deterministic); ``None`` when no walk of at most ``max_len`` moves exists.
+
+def walk_actions(
+    layout: Layout, a: tuple[int, int], b: tuple[int, int], max_len: int, connectivity: int = 4
+) -> list[Action] | None:
+    """Shortest walk through free cells from ``a`` to ``b`` as move actions.
+
+    Breadth-first with neighbours in the order ``up, down, left, right`` (then ``up_right,
+    up_left, down_right, down_left`` with connectivity 8), so the walk is deterministic;
+    ``None`` when no walk of at most ``max_len`` moves exists.
     """
     if a == b:
         return []
-    for action, (dx, dy) in zip(MOVES, MOVE_DELTAS, strict=True):
-        if (a[0] + dx, a[1] + dy) == b:  # the common case: one step to a 4-neighbour
-            return [action] if layout.is_free(*b) and max_len >= 1 else None
+    moves = move_deltas(connectivity)
+    if max_len < 1:
+        return None
+    for action, (dx, dy) in moves:
+        if (a[0] + dx, a[1] + dy) == b and _can_move(layout, a, dx, dy):
+            return [action]  # the common case: one step to a neighbour
     parent: dict[tuple[int, int], tuple[tuple[int, int], Action]] = {}
     frontier = deque([(a, 0)])
     seen = {a}
@@ -208,9 +223,9 @@ def walk_actions(
         cell, depth = frontier.popleft()
         if depth >= max_len:
             continue
-        for action, (dx, dy) in zip(MOVES, MOVE_DELTAS, strict=True):
+        for action, (dx, dy) in moves:
             nxt = (cell[0] + dx, cell[1] + dy)
-            if nxt in seen or not layout.is_free(*nxt):
+            if nxt in seen or not _can_move(layout, cell, dx, dy):
                 continue
             seen.add(nxt)
             parent[nxt] = (cell, action)
@@ -225,19 +240,26 @@ def walk_actions(
 
 
 def _steps_for_change(
-    layout: Layout, st: MotionState, cell: tuple[int, int], k: int, t_s: float, max_len: int
+    layout: Layout,
+    st: MotionState,
+    cell: tuple[int, int],
+    k: int,
+    t_s: float,
+    max_len: int,
+    connectivity: int,
 ) -> list[Step] | None:
     assert st.cell is not None and st.heading is not None
-    moves = walk_actions(layout, st.cell, cell, max_len)
+    moves = walk_actions(layout, st.cell, cell, max_len, connectivity)
     if moves is None:
         return None
+    deltas = dict(move_deltas(connectivity))
     steps: list[Step] = []
     cur_cell, cur_k = st.cell, st.heading
     for action in turn_actions(st.heading, k) + moves:
         nxt_cell, nxt_k = cur_cell, cur_k
-        if action in MOVES:
-            dx, dy = MOVE_DELTAS[int(action)]
-            nxt_cell = (cur_cell[0] + dx, cur_cell[1] + dy)
+        delta = deltas.get(action)
+        if delta is not None:
+            nxt_cell = (cur_cell[0] + delta[0], cur_cell[1] + delta[1])
         else:
             nxt_k = (cur_k + (1 if action is Action.TURN_CCW else -1)) % N_HEADINGS
         started = st.since_t_s if not steps else t_s
@@ -269,9 +291,13 @@ def _stay_steps(p: TrackingParams, st: MotionState, t_s: float) -> tuple[list[St
 
 
 def ingest_pose(
-    layout: Layout, p: TrackingParams, st: MotionState, pose: Pose
+    layout: Layout, p: TrackingParams, st: MotionState, pose: Pose, connectivity: int = 4
 ) -> tuple[MotionState, list[Step], Rejection | None]:
     """Advance a worker's motion state by one pose sample.
+
+    Args:
+        connectivity: Moves the walk between two cells is made of: 4 (the paper) or 8 (the
+            model's ``ModelParams.connectivity``; also diagonal moves).
 
     Returns:
         ``(state, steps, rejection)``. On rejection the returned state is ``st`` unchanged and
@@ -309,7 +335,7 @@ def ingest_pose(
     assert st.last_t_s is not None
     reach_m = p.max_speed_mps * (t - st.last_t_s) + layout.cell_size_m
     max_len = 2 * math.ceil(reach_m / layout.cell_size_m) + 2
-    steps_or_none = _steps_for_change(layout, st, cell, k, t, max_len)
+    steps_or_none = _steps_for_change(layout, st, cell, k, t, max_len, connectivity)
     if steps_or_none is None:
         return (
             st,

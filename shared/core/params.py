@@ -20,6 +20,9 @@ class ModelParams:
         eta: Value-iteration stop threshold on the summed absolute change (paper: 0.01).
         max_iterations: Safety cap on value-iteration sweeps.
         goal_reward: Reward on entering the goal (paper: pi).
+        connectivity: Extension: moves of the MDP and of the pose-to-action rules. 4 (the
+            paper): ``up, down, left, right``; 8: also the four diagonal moves (no corner
+            cutting), each costing ``sqrt 2 eps_r`` (see ``docs/model.md``, "Extensions").
     """
 
     fov_deg: float = 120.0
@@ -30,6 +33,7 @@ class ModelParams:
     eta: float = 0.01
     max_iterations: int = 100_000
     goal_reward: float = math.pi
+    connectivity: int = 4
 
     def __post_init__(self) -> None:
         if not 0.0 < self.fov_deg <= 360.0:
@@ -46,6 +50,8 @@ class ModelParams:
             raise ValueError(f"eta must be positive, got {self.eta}")
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if self.connectivity not in (4, 8):
+            raise ValueError(f"connectivity must be 4 or 8, got {self.connectivity}")
 
     @property
     def fov_rad(self) -> float:

@@ -12,31 +12,72 @@ where a successor of ``u`` is a free 4-neighbour one step closer to the goal. Ti
 the action order ``up, down, left, right`` at every step, which selects the lexicographically
 smallest move sequence among the optimal paths: deterministic, and independent of any queue.
 The path excludes the worker's own tile and includes the goal tile.
+
+With ``ModelParams.connectivity = 8`` (the extension) the paths are 8-connected: distances are
+octile (a diagonal step is ``sqrt 2`` cells and never cuts a rack's corner), a successor is a
+neighbour whose distance is smaller by exactly the step's length, and the tie order continues
+with ``up_right, up_left, down_right, down_left``. Every shortest path between two cells then
+has the same number of straight and of diagonal steps (``sqrt 2`` is irrational), so the DAG's
+layers by distance are still a topological order.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
-from shared.core.layout import N_HEADINGS, IntArray, Layout, neighbour_table
+from shared.core.layout import (
+    N_HEADINGS,
+    IntArray,
+    Layout,
+    diagonal_neighbour_table,
+    neighbour_table,
+)
 from shared.core.params import ModelParams
 from shared.core.visibility import heading_angle, visible_cells
 
 FloatArray = npt.NDArray[np.float64]
 UNREACHABLE = -1
 _BATCH_ELEMENTS = 4_000_000  # states x cells per DP batch (bounds memory to ~100 MB)
+SQRT2 = math.sqrt(2.0)
+DIST_TOL = 1e-9
+"""Two octile distances closer than this (in cells) are equal: distinct lengths ``a + b sqrt 2``
+of maps up to millions of cells differ by far more."""
 
 
-def distance_fields(layout: Layout) -> IntArray:
-    """Shortest 4-connected path length from every free cell to every goal.
+def move_table(layout: Layout, connectivity: int = 4) -> IntArray:
+    """``(C, 4)`` (connectivity 4) or ``(C, 8)`` int: each cell's neighbour by each move in
+    action order (``up, down, left, right[, up_right, up_left, down_right, down_left]``), -1
+    where blocked (a diagonal also where it would cut a corner)."""
+    if connectivity == 4:
+        return neighbour_table(layout)
+    cached = layout._cache.get("moves8")
+    if cached is None:
+        table = np.hstack([neighbour_table(layout), diagonal_neighbour_table(layout)])
+        table.setflags(write=False)
+        layout._cache["moves8"] = table
+        cached = table
+    return cached  # type: ignore[return-value]
+
+
+def move_lengths(connectivity: int = 4) -> FloatArray:
+    """``(4,)`` or ``(8,)`` length in cells of each move of :func:`move_table`."""
+    return np.array([1.0] * 4 + ([SQRT2] * 4 if connectivity == 8 else []))
+
+
+def distance_fields(layout: Layout, connectivity: int = 4) -> npt.NDArray[np.int64 | np.float64]:
+    """Shortest path length from every free cell to every goal.
 
     Returns:
-        ``(G, C)`` int, steps to goal ``g`` from cell ``c``; ``-1`` where unreachable.
+        ``(G, C)``: int steps (connectivity 4) or float octile cells (connectivity 8) to goal
+        ``g`` from cell ``c``; ``-1`` where unreachable.
     """
+    if connectivity == 8:
+        return _octile_fields(layout)
     cached = layout._cache.get("distance")
     if cached is not None:
         return cached  # type: ignore[return-value]
@@ -58,14 +99,50 @@ def distance_fields(layout: Layout) -> IntArray:
     return dist
 
 
-def successor_table(layout: Layout, dist: IntArray) -> IntArray:
-    """``(C, 4)`` int: for each cell, its neighbour (up, down, left, right) one step closer
-    to the goal of distance field ``dist`` ``(C,)``, or -1."""
-    nbr = neighbour_table(layout)
+def _octile_fields(layout: Layout) -> FloatArray:
+    """``(G, C)`` float octile distances (Dijkstra over :func:`move_table` with connectivity 8)."""
+    cached = layout._cache.get("distance8")
+    if cached is not None:
+        return cached  # type: ignore[return-value]
+    moves = move_table(layout, 8)
+    lengths = move_lengths(8)
+    dist = np.full((len(layout.goals), layout.n_cells), float(UNREACHABLE))
+    for g, start in enumerate(layout.goal_cells):
+        d = dist[g]
+        d[start] = 0.0
+        heap = [(0.0, int(start))]
+        done = np.zeros(layout.n_cells, dtype=bool)
+        while heap:
+            du, u = heapq.heappop(heap)
+            if done[u]:
+                continue
+            done[u] = True
+            for v, step in zip(moves[u].tolist(), lengths.tolist(), strict=True):
+                if v < 0 or done[v]:
+                    continue
+                dv = du + step
+                if d[v] < 0 or dv < d[v] - DIST_TOL:
+                    d[v] = dv
+                    heapq.heappush(heap, (dv, v))
+    dist.setflags(write=False)
+    layout._cache["distance8"] = dist
+    return dist
+
+
+def successor_table(
+    layout: Layout, dist: npt.NDArray[np.int64 | np.float64], connectivity: int = 4
+) -> IntArray:
+    """``(C, M)`` int (``M`` = 4 or 8 moves): for each cell, its neighbour by each move when
+    that neighbour is one move closer to the goal of distance field ``dist`` ``(C,)``, or -1."""
+    nbr = move_table(layout, connectivity)
+    lengths = move_lengths(connectivity)
     ok = nbr >= 0
+    here = np.broadcast_to(np.asarray(dist, np.float64)[:, None], nbr.shape)
+    step = np.broadcast_to(lengths[None, :], nbr.shape)
     closer = np.zeros_like(ok)
-    closer[ok] = dist[nbr[ok]] == np.repeat(dist[:, None], 4, axis=1)[ok] - 1
-    closer &= (dist >= 1)[:, None]
+    there = np.asarray(dist, np.float64)[nbr[ok]]
+    closer[ok] = (there >= 0) & (np.abs(here[ok] - step[ok] - there) <= DIST_TOL)
+    closer &= (np.asarray(dist) > 0)[:, None]
     return np.where(closer, nbr, -1)
 
 
@@ -77,8 +154,8 @@ class PathSummary:
         count: ``(B,)`` int, visible path tiles ``N``.
         sum_sin: ``(B,)`` float, sum of ``sin(theta_n)`` over visible path tiles.
         sum_cos: ``(B,)`` float, sum of ``cos(theta_n)`` over visible path tiles.
-        choice: ``(B, C)`` int8 successor direction chosen at each cell (0..3, -1 none), kept
-            only when requested.
+        choice: ``(B, C)`` int8 successor move chosen at each cell (0..3, or 0..7 with
+            connectivity 8; -1 none), kept only when requested.
     """
 
     count: IntArray
@@ -87,12 +164,18 @@ class PathSummary:
     choice: npt.NDArray[np.int8] | None = None
 
 
-def _layers(dist: IntArray) -> list[IntArray]:
-    """Cells grouped by distance 1, 2, ... (ascending); the goal (0) and unreachable omitted."""
-    order = np.argsort(dist, kind="stable")
-    d_sorted = dist[order]
-    bounds = np.searchsorted(d_sorted, np.arange(1, int(dist.max()) + 2))
-    return [order[bounds[i] : bounds[i + 1]] for i in range(len(bounds) - 1)]
+def _layers(dist: npt.NDArray[np.int64 | np.float64]) -> list[IntArray]:
+    """Cells grouped by equal distance (ascending); the goal (0) and unreachable omitted.
+
+    A successor is always closer, so each layer depends only on earlier ones."""
+    reach = np.nonzero(np.asarray(dist) > 0)[0]
+    if reach.size == 0:
+        return []
+    key = np.round(np.asarray(dist, np.float64)[reach] / DIST_TOL).astype(np.int64)
+    order = np.argsort(key, kind="stable")
+    cells, key = reach[order], key[order]
+    cuts = np.nonzero(np.diff(key))[0] + 1
+    return np.split(cells, cuts)
 
 
 def summarise_paths(
@@ -110,8 +193,9 @@ def summarise_paths(
         keep_choice: Also return the ``(B, C)`` choice table (to walk the paths).
     """
     st = np.asarray(states, dtype=np.int64)
-    dist = distance_fields(layout)[goal]
-    succ = successor_table(layout, dist)
+    conn = params.connectivity
+    dist = distance_fields(layout, conn)[goal]
+    succ = successor_table(layout, dist, conn)
     layers = _layers(dist)
     cells = layout.cells.astype(np.float64)
     n_cells = layout.n_cells
@@ -136,7 +220,7 @@ def summarise_paths(
         bcos = np.zeros((part.size, n_cells))
         rows = np.arange(part.size)[:, None, None]
         for layer in layers:
-            nxt = succ[layer]  # (L, 4)
+            nxt = succ[layer]  # (L, M)
             valid = nxt >= 0
             safe = np.where(valid, nxt, 0)
             cand = np.where(valid[None], best[:, safe] + vcount[:, safe], -1)  # (B, L, 4)
@@ -149,7 +233,7 @@ def summarise_paths(
             if choice_all is not None:
                 choice_all[lo : lo + part.size, layer] = pick.astype(np.int8)
         at = np.arange(part.size)
-        reach = dist[src] >= 1
+        reach = dist[src] > 0
         count[lo : lo + part.size] = np.where(reach, best[at, src], 0)
         ssum[lo : lo + part.size] = np.where(reach, bsin[at, src], 0.0)
         csum[lo : lo + part.size] = np.where(reach, bcos[at, src], 0.0)
@@ -178,7 +262,8 @@ def vision_path(
     summary = summarise_paths(layout, params, goal, [state], keep_choice=True)
     assert summary.choice is not None
     choice = summary.choice[0]
-    succ = successor_table(layout, distance_fields(layout)[goal])
+    conn = params.connectivity
+    succ = successor_table(layout, distance_fields(layout, conn)[goal], conn)
     path: list[tuple[int, int]] = []
     u = int(state) // N_HEADINGS
     while choice[u] >= 0 and succ[u, choice[u]] >= 0:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from shared.core.actions import slip_matrix
+from shared.core.actions import action_costs, slip_matrix
 from shared.core.layout import Layout
 from shared.core.mdp import (
     Progress,
@@ -32,7 +32,8 @@ class PolicyTables:
 
     Attributes:
         goal_ids: Goal ids in hypothesis order (``G``).
-        q: ``(G, S, 7)`` float, expected value gain of each intended action.
+        q: ``(G, S, A)`` float, expected value gain of each intended action (``A = 7``, or 11
+            with ``ModelParams.connectivity = 8``).
         v: ``(G, S)`` float, converged state values (0 on terminal states).
         reachable: ``(G, C)`` bool, the goal can be reached from the cell.
         theta_goal: ``(G, S)`` float, average orientation of the visible path, radians.
@@ -79,13 +80,21 @@ def build_policy(
         if progress is not None:
             progress("vision-biased paths", 1.0)
     r = rewards(layout, params, theta)
-    nxt = next_state_table(layout)
-    slip = slip_matrix(params.slip_eps)
+    nxt = next_state_table(layout, params.connectivity)
+    slip = slip_matrix(params.slip_eps, params.connectivity)
+    cost = action_costs(params.connectivity, params.eps_r)
     solve = value_iteration if solver is None else solver
     result = solve(
-        nxt, slip, r, goal_state_mask(layout), params, progress, unreachable_states(layout)
+        nxt,
+        slip,
+        r,
+        goal_state_mask(layout),
+        params,
+        progress,
+        unreachable_states(layout),
+        action_cost=cost,
     )
-    q = q_values(nxt, slip, r, result.v, params.gamma)
+    q = q_values(nxt, slip, r, result.v, params.gamma, cost)
     for arr in (q, result.v, theta):
         arr.setflags(write=False)
     return PolicyTables(

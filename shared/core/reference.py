@@ -18,11 +18,42 @@ from shared.core.params import HmmParams, ModelParams
 Cell = tuple[int, int]
 State = tuple[int, int, int]
 ACTIONS = ("up", "down", "left", "right", "turn_cw", "turn_ccw", "stay")
+DIAGONALS = ("up_right", "up_left", "down_right", "down_left")
 DELTA = {"up": (0, 1), "down": (0, -1), "left": (-1, 0), "right": (1, 0)}
+DIAGONAL_DELTA = {
+    "up_right": (1, 1),
+    "up_left": (-1, 1),
+    "down_right": (1, -1),
+    "down_left": (-1, -1),
+}
 
 
-def slip(eps: float) -> dict[str, dict[str, float]]:
-    """The paper's eq. (4) as a nested mapping ``T[intended][realised]``."""
+def actions(connectivity: int = 4) -> tuple[str, ...]:
+    """Action names in table order: the paper's seven, then the diagonals (connectivity 8)."""
+    return ACTIONS if connectivity == 4 else ACTIONS + DIAGONALS
+
+
+def deltas(connectivity: int = 4) -> dict[str, Cell]:
+    """``name -> (dx, dy)`` of every move."""
+    return DELTA if connectivity == 4 else {**DELTA, **DIAGONAL_DELTA}
+
+
+def can_move(layout: Layout, c: Cell, d: Cell) -> bool:
+    """A move by ``d`` from ``c`` ends on a free cell and cuts no corner."""
+    n = (c[0] + d[0], c[1] + d[1])
+    if not layout.is_free(*n):
+        return False
+    return d[0] == 0 or d[1] == 0 or (layout.is_free(n[0], c[1]) and layout.is_free(c[0], n[1]))
+
+
+def step_length(d: Cell) -> float:
+    """Length of a move in cells: 1, or ``sqrt 2`` on a diagonal."""
+    return math.sqrt(2.0) if d[0] and d[1] else 1.0
+
+
+def slip(eps: float, connectivity: int = 4) -> dict[str, dict[str, float]]:
+    """The paper's eq. (4) as a nested mapping ``T[intended][realised]``; with connectivity 8 a
+    diagonal move slips to each of its two 4-connected parts."""
     lateral = {
         "up": ("left", "right"),
         "down": ("left", "right"),
@@ -35,6 +66,10 @@ def slip(eps: float) -> dict[str, dict[str, float]]:
     t["turn_cw"] = {"turn_cw": 1 - eps, "stay": eps}
     t["turn_ccw"] = {"turn_ccw": 1 - eps, "stay": eps}
     t["stay"] = {"stay": 1.0}
+    if connectivity == 8:
+        for name in DIAGONALS:
+            vert, horiz = name.split("_")
+            t[name] = {name: 1 - 2 * eps, vert: eps, horiz: eps}
     return t
 
 
@@ -123,21 +158,68 @@ def distances(layout: Layout, goal: Cell) -> dict[Cell, int]:
     return dist
 
 
-def all_shortest_paths(layout: Layout, start: Cell, goal: Cell) -> list[list[tuple[str, Cell]]]:
+def octile_distances(layout: Layout, goal: Cell) -> dict[Cell, tuple[int, int]]:
+    """8-connected distances to ``goal`` as exact ``(straight, diagonal)`` move counts.
+
+    Length ``a + b sqrt 2``; compared exactly (``sqrt 2`` is irrational, so two lengths are
+    equal only when both counts are). Moves are symmetric, so distances from the goal are
+    distances to it.
+    """
+
+    def length(ab: tuple[int, int]) -> float:
+        return ab[0] + ab[1] * math.sqrt(2.0)
+
+    def less(p: tuple[int, int], q: tuple[int, int]) -> bool:
+        # a + b r < c + d r  <=>  (a - c) < (d - b) r, decided in integers
+        x, y = p[0] - q[0], q[1] - p[1]
+        if y >= 0:
+            return x < 0 or x * x < 2 * y * y
+        return x < 0 and x * x > 2 * y * y
+
+    dist = {goal: (0, 0)}
+    heap = [(0.0, (0, 0), goal)]
+    done: set[Cell] = set()
+    while heap:
+        _, ab, c = heapq.heappop(heap)
+        if c in done:
+            continue
+        done.add(c)
+        for d in deltas(8).values():
+            if not can_move(layout, c, d):
+                continue
+            n = (c[0] + d[0], c[1] + d[1])
+            nab = (ab[0] + 1, ab[1]) if not (d[0] and d[1]) else (ab[0], ab[1] + 1)
+            if n not in dist or less(nab, dist[n]):
+                dist[n] = nab
+                heapq.heappush(heap, (length(nab), nab, n))
+    return dist
+
+
+def all_shortest_paths(
+    layout: Layout, start: Cell, goal: Cell, connectivity: int = 4
+) -> list[list[tuple[str, Cell]]]:
     """Every shortest path as ``[(action, cell), ...]``, start excluded, goal included."""
-    dist = distances(layout, goal)
+    # distances as exact (straight, diagonal) move counts; 4-connected: (steps, 0)
+    if connectivity == 4:
+        dist = {c: (d, 0) for c, d in distances(layout, goal).items()}
+    else:
+        dist = octile_distances(layout, goal)
     if start not in dist:
         return []
+    moves = deltas(connectivity)
     out: list[list[tuple[str, Cell]]] = []
+
+    def closer(here: tuple[int, int], there: tuple[int, int], d: Cell) -> bool:
+        a, b = here
+        return there == ((a, b - 1) if d[0] and d[1] else (a - 1, b))
 
     def extend(c: Cell, acc: list[tuple[str, Cell]]) -> None:
         if c == goal:
             out.append(list(acc))
             return
-        for name in ("up", "down", "left", "right"):
-            dx, dy = DELTA[name]
-            n = (c[0] + dx, c[1] + dy)
-            if dist.get(n) == dist[c] - 1:
+        for name, d in moves.items():
+            n = (c[0] + d[0], c[1] + d[1])
+            if n in dist and can_move(layout, c, d) and closer(dist[c], dist[n], d):
                 acc.append((name, n))
                 extend(n, acc)
                 acc.pop()
@@ -149,8 +231,8 @@ def all_shortest_paths(layout: Layout, start: Cell, goal: Cell) -> list[list[tup
 def vision_path(layout: Layout, params: ModelParams, state: State, goal: Cell) -> list[Cell]:
     """Among all shortest paths, most visible tiles; ties: smallest action sequence."""
     seen = visible(layout, params, state)
-    order = {a: i for i, a in enumerate(ACTIONS)}
-    paths = all_shortest_paths(layout, state[:2], goal)
+    order = {a: i for i, a in enumerate(actions(params.connectivity))}
+    paths = all_shortest_paths(layout, state[:2], goal, params.connectivity)
     if not paths:
         return []
     best = max(paths, key=lambda p: (sum(c in seen for _, c in p), [-order[a] for a, _ in p]))
@@ -220,9 +302,10 @@ def reward(layout: Layout, params: ModelParams, state: State, goal: Cell) -> flo
 def realise(layout: Layout, state: State, action: str) -> State:
     """The state an action leads to when realised exactly (blocked moves stay)."""
     x, y, k = state
-    if action in DELTA:
-        dx, dy = DELTA[action]
-        return (x + dx, y + dy, k) if layout.is_free(x + dx, y + dy) else state
+    moves = deltas(8)
+    if action in moves:
+        d = moves[action]
+        return (x + d[0], y + d[1], k) if can_move(layout, (x, y), d) else state
     if action == "turn_cw":
         return (x, y, (k - 1) % 8)
     if action == "turn_ccw":
@@ -230,10 +313,12 @@ def realise(layout: Layout, state: State, action: str) -> State:
     return state
 
 
-def transitions(layout: Layout, eps: float, state: State, action: str) -> dict[State, float]:
+def transitions(
+    layout: Layout, eps: float, state: State, action: str, connectivity: int = 4
+) -> dict[State, float]:
     """``P(s' | s, a)``: the slip row, with impossible moves' mass moved to ``stay``."""
     out: dict[State, float] = {}
-    for realised, p in slip(eps)[action].items():
+    for realised, p in slip(eps, connectivity)[action].items():
         nxt = realise(layout, state, realised)
         out[nxt] = out.get(nxt, 0.0) + p
     return out
@@ -249,13 +334,18 @@ def solve(
     """
     states = [(x, y, k) for (x, y) in free_cells(layout) for k in range(8)]
     goals = {g.id: g.cell for g in layout.goals}
+    conn = params.connectivity
+    acts = actions(conn)
     r = {(gid, s): reward(layout, params, s, gc) for gid, gc in goals.items() for s in states}
-    trans = {(s, a): transitions(layout, params.slip_eps, s, a) for s in states for a in ACTIONS}
+    trans = {(s, a): transitions(layout, params.slip_eps, s, a, conn) for s in states for a in acts}
+    # a diagonal move covers sqrt 2 cells: its base cost eps_r is charged sqrt 2 times
+    extra = {a: (math.sqrt(2.0) - 1.0) * params.eps_r if a in DIAGONALS else 0.0 for a in acts}
     v = {(gid, s): 0.0 for gid in goals for s in states}
 
     def q_of(vals: dict[tuple[str, State], float], gid: str, s: State, a: str) -> float:
-        return sum(
-            p * (r[(gid, n)] + params.gamma * vals[(gid, n)]) for n, p in trans[(s, a)].items()
+        return (
+            sum(p * (r[(gid, n)] + params.gamma * vals[(gid, n)]) for n, p in trans[(s, a)].items())
+            - extra[a]
         )
 
     iterations = 0
@@ -264,12 +354,12 @@ def solve(
         new = {}
         for gid, gc in goals.items():
             for s in states:
-                new[(gid, s)] = 0.0 if s[:2] == gc else max(q_of(v, gid, s, a) for a in ACTIONS)
+                new[(gid, s)] = 0.0 if s[:2] == gc else max(q_of(v, gid, s, a) for a in acts)
         change = sum(abs(new[key] - v[key]) for key in v)
         v = new
         if change < params.eta:
             break
-    q = {(gid, s, a): q_of(v, gid, s, a) for gid in goals for s in states for a in ACTIONS}
+    q = {(gid, s, a): q_of(v, gid, s, a) for gid in goals for s in states for a in acts}
     return v, q, iterations
 
 

@@ -12,8 +12,6 @@
 
 from __future__ import annotations
 
-import heapq
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -97,45 +95,6 @@ def forward_filter(
     return out
 
 
-_OCTILE_STEPS = ((0, 1), (0, -1), (-1, 0), (1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1))
-
-
-def octile_distances(free: npt.ArrayLike, source: tuple[int, int]) -> FloatArray:
-    """Shortest 8-connected path length from ``source`` to every cell, in cells.
-
-    Diagonal steps cost ``sqrt(2)`` cells and may not cut a corner (both cells beside the
-    diagonal must be free), as in the Moving AI benchmarks.
-
-    Args:
-        free: ``(H, W)`` bool ``free[y, x]``.
-        source: ``(x, y)`` cell.
-
-    Returns:
-        ``(H, W)`` cells, ``inf`` where unreachable or blocked.
-    """
-    grid = np.asarray(free, dtype=bool)
-    h, w = grid.shape
-    dist = np.full((h, w), np.inf)
-    dist[source[1], source[0]] = 0.0
-    heap: list[tuple[float, int, int]] = [(0.0, source[0], source[1])]
-    diag = math.sqrt(2.0)
-    while heap:
-        d, x, y = heapq.heappop(heap)
-        if d > dist[y, x]:
-            continue
-        for dx, dy in _OCTILE_STEPS:
-            nx, ny = x + dx, y + dy
-            if not (0 <= nx < w and 0 <= ny < h and grid[ny, nx]):
-                continue
-            if dx and dy and not (grid[y, nx] and grid[ny, x]):
-                continue
-            nd = d + (diag if dx and dy else 1.0)
-            if nd < dist[ny, nx]:
-                dist[ny, nx] = nd
-                heapq.heappush(heap, (nd, nx, ny))
-    return dist
-
-
 def goal_distance_fields(layout: Layout, metric: str = "grid4") -> FloatArray:
     """``(G, C)`` distance in cells from every free cell to every goal; ``-1`` if unreachable.
 
@@ -144,13 +103,6 @@ def goal_distance_fields(layout: Layout, metric: str = "grid4") -> FloatArray:
         metric: ``"grid4"`` (4-connected steps: the engine's moves) or ``"octile"``
             (8-connected, diagonals ``sqrt(2)``, no corner cutting).
     """
-    if metric == "grid4":
-        return distance_fields(layout).astype(np.float64)
-    if metric != "octile":
+    if metric not in ("grid4", "octile"):
         raise ValueError(f"metric must be 'octile' or 'grid4', got {metric!r}")
-    cells = layout.cells
-    rows = []
-    for goal in layout.goals:
-        d = octile_distances(layout.free, goal.cell)[cells[:, 1], cells[:, 0]]
-        rows.append(np.where(np.isfinite(d), d, -1.0))
-    return np.stack(rows)
+    return np.asarray(distance_fields(layout, 4 if metric == "grid4" else 8), dtype=np.float64)

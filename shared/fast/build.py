@@ -10,11 +10,17 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from shared.core.layout import Layout, neighbour_table
+from shared.core.layout import Layout
 from shared.core.mdp import Progress
 from shared.core.mdp import value_iteration as core_value_iteration
 from shared.core.params import ModelParams
-from shared.core.planning import PathSummary, average_orientation, distance_fields
+from shared.core.planning import (
+    PathSummary,
+    average_orientation,
+    distance_fields,
+    move_lengths,
+    move_table,
+)
 from shared.core.policy import PolicyTables, build_policy
 from shared.fast import kernels
 
@@ -54,11 +60,13 @@ def path_summaries(
         reach = params.vision_range_m / layout.cell_size_m
         reach2 = reach * reach
     batches = [src] if progress is None else np.array_split(src, min(src.size, _BATCHES))
-    free, nbr, dist = (
+    conn = params.connectivity
+    free, nbr, step = (
         np.ascontiguousarray(layout.free),
-        neighbour_table(layout),
-        distance_fields(layout),
+        np.ascontiguousarray(move_table(layout, conn)),
+        move_lengths(conn),
     )
+    dist = np.ascontiguousarray(distance_fields(layout, conn), dtype=np.float64)
     todo_c = np.ascontiguousarray(mask)
     for i, part in enumerate(batches):
         chunks = max(1, min(part.size, numba.get_num_threads() * _CHUNKS_PER_THREAD))
@@ -66,6 +74,7 @@ def path_summaries(
             free,
             layout.cells,
             nbr,
+            step,
             dist,
             part,
             params.fov_rad / 2.0,
@@ -105,19 +114,22 @@ def compiled_sweep(
     next_state: npt.NDArray[np.int64],
     slip: FloatArray,
     gamma: float,
+    action_cost: FloatArray,
 ) -> tuple[FloatArray, float]:
     """``shared.core.mdp.bellman_sweep``, compiled, with the slip matrix as at most three
     gathers per action."""
-    idx = np.zeros((7, 3), dtype=np.int64)
-    weight = np.zeros((7, 3))
-    for a in range(7):
+    n_act = slip.shape[0]
+    idx = np.zeros((n_act, 3), dtype=np.int64)
+    weight = np.zeros((n_act, 3))
+    for a in range(n_act):
         cols = np.nonzero(slip[a])[0]
         if cols.size > 3:
             raise ValueError("compiled value iteration supports at most 3 outcomes per action")
         idx[a, : cols.size] = cols
         weight[a, : cols.size] = slip[a, cols]
     v_out = np.empty_like(v)
-    residual = kernels.bellman_sweep(r, v, held, next_state, idx, weight, gamma, v_out)
+    cost = np.ascontiguousarray(action_cost, dtype=np.float64)
+    residual = kernels.bellman_sweep(r, v, held, next_state, idx, weight, cost, gamma, v_out)
     return v_out, float(residual)
 
 

@@ -30,10 +30,10 @@ from shared.fast.build import build_policy_fast, orientations, path_summaries, v
 BLOCKED = -2
 
 
-def _dist_grid(layout: Layout, g: int) -> npt.NDArray[np.int64]:
-    grid = np.full(layout.free.shape, BLOCKED, dtype=np.int64)
+def _dist_grid(layout: Layout, g: int, connectivity: int) -> npt.NDArray[np.float64]:
+    grid = np.full(layout.free.shape, float(BLOCKED))
     cells = layout.cells
-    grid[cells[:, 1], cells[:, 0]] = distance_fields(layout)[g]
+    grid[cells[:, 1], cells[:, 0]] = distance_fields(layout, connectivity)[g]
     return grid
 
 
@@ -57,7 +57,7 @@ def _hits(
 
 
 def plan_reuse(
-    old: Layout, old_tables: PolicyTables, new: Layout
+    old: Layout, old_tables: PolicyTables, new: Layout, connectivity: int = 4
 ) -> tuple[
     npt.NDArray[np.bool_], list[tuple[int, int, npt.NDArray[np.int64], npt.NDArray[np.int64]]]
 ]:
@@ -80,13 +80,13 @@ def plan_reuse(
         go = old_goal.get((goal.id, goal.cell))
         if go is None:
             continue
-        d_old, d_new = _dist_grid(old, go), _dist_grid(new, gn)
+        d_old, d_new = _dist_grid(old, go, connectivity), _dist_grid(new, gn, connectivity)
         integral = _integral(changed | (d_old != d_new))
         cand = np.nonzero(existed)[0]
         oc = old_of_new[cand]
-        d_then = distance_fields(old)[go][oc]
-        d_now = distance_fields(new)[gn][cand]
-        trivial = d_then < 1
+        d_then = distance_fields(old, connectivity)[go][oc]
+        d_now = distance_fields(new, connectivity)[gn][cand]
+        trivial = d_then <= 0
         boxes = old_tables.region_box[go][oc].astype(np.int64)
         keep = np.where(trivial, d_now == d_then, ~_hits(integral, boxes, new.free.shape))
         todo[gn, cand[keep]] = False
@@ -108,7 +108,7 @@ def rebuild(
     """The tables of ``new``, reusing ``old_tables`` (built for ``old`` with ``params``)."""
     if old_tables.region_box is None or old.free.shape != new.free.shape:
         return build_policy_fast(new, params, progress)
-    todo, reuse = plan_reuse(old, old_tables, new)
+    todo, reuse = plan_reuse(old, old_tables, new, params.connectivity)
     count, ssin, scos, box = path_summaries(new, params, todo)
     theta = orientations(count, ssin, scos)
     for gn, go, nc, oc in reuse:

@@ -15,6 +15,13 @@ from numba import njit, prange
 
 ANGLE_TOL = 1e-9
 TWO_PI = 2.0 * math.pi
+DIST_TOL = 1e-9  # shared.core.planning.DIST_TOL
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _closer(dist_u, step, dist_v):
+    """``v`` is one move of length ``step`` closer to the goal than ``u``."""
+    return dist_v >= 0.0 and abs(dist_u - step - dist_v) <= DIST_TOL
 
 
 @njit(cache=True, nogil=True)
@@ -83,8 +90,10 @@ def _view_mask(free, cells, p, v, fov_half, reach2, memo):
 
 
 @njit(cache=True, nogil=True)
-def _region(p, g, dist, nbr, queue, stamp):
-    """Cells on some shortest path from ``p`` to goal ``g``, in breadth-first order."""
+def _region(p, g, dist, nbr, step, queue, stamp):
+    """Cells on some shortest path from ``p`` to goal ``g``, in breadth-first order (every
+    shortest path to a cell has the same number of moves, so the reverse order is a
+    topological order of the shortest-path DAG)."""
     n = 1
     queue[0] = p
     stamp[p] = g
@@ -92,9 +101,9 @@ def _region(p, g, dist, nbr, queue, stamp):
     while head < n:
         u = queue[head]
         head += 1
-        for a in range(4):
+        for a in range(nbr.shape[1]):
             v = nbr[u, a]
-            if v >= 0 and dist[g, v] == dist[g, u] - 1 and stamp[v] != g:
+            if v >= 0 and _closer(dist[g, u], step[a], dist[g, v]) and stamp[v] != g:
                 stamp[v] = g
                 queue[n] = v
                 n += 1
@@ -107,6 +116,7 @@ def _summarise_source(
     free,
     cells,
     nbr,
+    step,
     dist,
     fov_half,
     reach2,
@@ -125,13 +135,14 @@ def _summarise_source(
 ):
     memo[:] = -1
     stamp[:] = -1
-    succ_a = np.empty(4, np.int64)
-    succ_pos = np.empty(4, np.int64)
-    succ_mask = np.empty(4, np.int64)
+    n_moves = nbr.shape[1]
+    succ_a = np.empty(n_moves, np.int64)
+    succ_pos = np.empty(n_moves, np.int64)
+    succ_mask = np.empty(n_moves, np.int64)
     for g in range(dist.shape[0]):
-        if not todo[g, p] or dist[g, p] < 1:
+        if not todo[g, p] or dist[g, p] <= 0.0:
             continue
-        n = _region(p, g, dist, nbr, queue, stamp)
+        n = _region(p, g, dist, nbr, step, queue, stamp)
         x_lo, x_hi, y_lo, y_hi = cells[p, 0], cells[p, 0], cells[p, 1], cells[p, 1]
         for i in range(n):
             u = queue[i]
@@ -147,9 +158,9 @@ def _summarise_source(
         for i in range(n - 1, -1, -1):
             u = queue[i]
             n_succ = 0
-            for a in range(4):
+            for a in range(n_moves):
                 v = nbr[u, a]
-                if v >= 0 and dist[g, v] == dist[g, u] - 1:
+                if v >= 0 and _closer(dist[g, u], step[a], dist[g, v]):
                     succ_a[n_succ] = a
                     succ_pos[n_succ] = pos[v]
                     succ_mask[n_succ] = _view_mask(free, cells, p, v, fov_half, reach2, memo)
@@ -193,11 +204,14 @@ def _summarise_source(
 
 @njit(cache=True, parallel=True)
 def summarise_all(
-    free, cells, nbr, dist, sources, fov_half, reach2, count, ssin, scos, box, todo, chunks
+    free, cells, nbr, step, dist, sources, fov_half, reach2, count, ssin, scos, box, todo, chunks
 ):
     """Fill ``count``/``ssin``/``scos`` ``(G, S)`` for the states of the ``sources`` cells and
     the goals where ``todo[g, cell]``; ``box[g, cell]`` receives the bounding box
     ``(x_lo, x_hi, y_lo, y_hi)`` of the source and its shortest-path region.
+
+    ``nbr`` ``(C, M)`` is the move table (4 or 8 moves), ``step`` ``(M,)`` the moves' lengths
+    and ``dist`` ``(G, C)`` float the distance fields of ``shared.core.planning``.
 
     Sources are split into ``chunks`` contiguous runs processed in parallel, each with its own
     scratch buffers.
@@ -220,6 +234,7 @@ def summarise_all(
                 free,
                 cells,
                 nbr,
+                step,
                 dist,
                 fov_half,
                 reach2,
@@ -239,17 +254,19 @@ def summarise_all(
 
 
 @njit(cache=True, parallel=True)
-def bellman_sweep(r, v, held, next_state, slip_idx, slip_p, gamma, v_out):
+def bellman_sweep(r, v, held, next_state, slip_idx, slip_p, action_cost, gamma, v_out):
     """One synchronous Bellman backup for all hypotheses; returns ``sum |v_out - v|``.
 
     Args:
         r, v: ``(G, S)`` entry rewards and current values.
         held: ``(G, S)`` bool, states whose value is fixed (terminal or unreachable).
-        next_state: ``(S, 7)`` realised-action successors.
-        slip_idx, slip_p: ``(7, 3)`` the non-zero columns of each slip row and their weights
+        next_state: ``(S, A)`` realised-action successors.
+        slip_idx, slip_p: ``(A, 3)`` the non-zero columns of each slip row and their weights
             (padded with weight 0).
+        action_cost: ``(A,)`` extra cost of each intended action.
     """
     n_goals, n_states = r.shape
+    n_act = slip_idx.shape[0]
     total = np.zeros(n_goals)
     for g in prange(n_goals):
         w = np.empty(n_states)
@@ -261,8 +278,8 @@ def bellman_sweep(r, v, held, next_state, slip_idx, slip_p, gamma, v_out):
                 v_out[g, s] = v[g, s]
                 continue
             top = -np.inf
-            for a in range(7):
-                q = 0.0
+            for a in range(n_act):
+                q = -action_cost[a]
                 for j in range(3):
                     p = slip_p[a, j]
                     if p != 0.0:

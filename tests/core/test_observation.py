@@ -12,11 +12,16 @@ from shared.core.params import ModelParams
 from shared.core.policy import build_policy
 from tests.helpers import layout_from_rows, small_layouts
 
-gains = arrays(np.float64, (2, 7), elements=st.floats(-50, 50, allow_nan=False))
+gains = st.sampled_from((7, 11)).flatmap(
+    lambda n: arrays(np.float64, (2, n), elements=st.floats(-50, 50, allow_nan=False))
+)
+"""``(2, A)`` gains of the paper's seven actions or of the 8-connected model's eleven."""
+action_index = st.integers(0, 10)
 
 
-@given(gains, st.sampled_from(list(Action)))
-def test_observation_in_unit_interval_and_best_scores_one(q: np.ndarray, action: Action) -> None:
+@given(gains, action_index)
+def test_observation_in_unit_interval_and_best_scores_one(q: np.ndarray, index: int) -> None:
+    action = Action(index % q.shape[1])
     reach = np.array([True, True])
     obs = observe(q, reach, action)
     assert np.all((obs.o >= 0) & (obs.o <= 1))
@@ -27,8 +32,9 @@ def test_observation_in_unit_interval_and_best_scores_one(q: np.ndarray, action:
     assert worst.o[0] == (1.0 if spread <= 1e-9 * max(1.0, np.abs(q[0]).max()) else 0.0)
 
 
-@given(gains, st.sampled_from(list(Action)))
-def test_stay_is_always_consistent_when_reachable(q: np.ndarray, action: Action) -> None:
+@given(gains, action_index)
+def test_stay_is_always_consistent_when_reachable(q: np.ndarray, index: int) -> None:
+    action = Action(index % q.shape[1])
     assert observe(q, np.array([True, True]), Action.STAY).consistent.all()
     obs = observe(q, np.array([True, True]), action)
     assert np.array_equal(

@@ -20,9 +20,12 @@ from tests.helpers import small_layouts
     small_layouts(max_w=7, max_h=6, max_goals=3),
     st.sampled_from([60.0, 90.0, 120.0, 360.0]),
     st.sampled_from([None, 2.0, 3.5]),
+    st.sampled_from([4, 8]),
 )
-def test_path_summaries_equal_core_bit_for_bit(lay: Layout, fov: float, rng: float | None) -> None:
-    params = ModelParams(fov_deg=fov, vision_range_m=rng)
+def test_path_summaries_equal_core_bit_for_bit(
+    lay: Layout, fov: float, rng: float | None, conn: int
+) -> None:
+    params = ModelParams(fov_deg=fov, vision_range_m=rng, connectivity=conn)
     count, ssin, scos, _ = path_summaries(lay, params)
     states = np.arange(lay.n_states)
     for g in range(len(lay.goals)):
@@ -43,9 +46,9 @@ def test_line_of_sight_equals_core(lay: Layout) -> None:
 
 
 @settings(max_examples=15, deadline=None)
-@given(small_layouts(max_w=6, max_h=5, max_goals=3))
-def test_fast_build_equals_core_build(lay: Layout) -> None:
-    params = ModelParams()
+@given(small_layouts(max_w=6, max_h=5, max_goals=3), st.sampled_from([4, 8]))
+def test_fast_build_equals_core_build(lay: Layout, conn: int) -> None:
+    params = ModelParams(connectivity=conn)
     core, fast = build_policy(lay, params), build_policy_fast(lay, params)
     assert fast.iterations == core.iterations
     assert np.array_equal(fast.theta_goal, core.theta_goal)
@@ -67,18 +70,18 @@ def test_fast_build_on_the_paper_map_keeps_every_decision() -> None:
 
 
 @settings(max_examples=8, deadline=None)
-@given(small_layouts(max_w=4, max_h=4, max_goals=2))
-def test_fast_build_equals_reference(lay: Layout) -> None:
+@given(small_layouts(max_w=4, max_h=4, max_goals=2), st.sampled_from([4, 8]))
+def test_fast_build_equals_reference(lay: Layout, conn: int) -> None:
     from shared.core import reference as ref
 
-    params = ModelParams(gamma=0.95, eta=1e-9)
+    params = ModelParams(gamma=0.95, eta=1e-9, connectivity=conn)
     fast = build_policy_fast(lay, params)
     v, q, _ = ref.solve(lay, params)
     for g, gid in enumerate(lay.goal_ids):
         for s in range(lay.n_states):
             st_ = lay.state_tuple(s)
             assert fast.v[g, s] == pytest.approx(v[(gid, st_)], abs=1e-6)
-            for a, name in enumerate(ref.ACTIONS):
+            for a, name in enumerate(ref.actions(conn)):
                 assert fast.q[g, s, a] == pytest.approx(q[(gid, st_, name)], abs=1e-6)
 
 

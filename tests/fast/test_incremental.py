@@ -1,6 +1,7 @@
 """Incremental rebuilds equal cold builds on every kind of change."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -10,7 +11,7 @@ from shared.fast.build import build_policy_fast
 from shared.fast.incremental import plan_reuse, rebuild
 from tests.helpers import layout_from_rows, small_layouts
 
-PARAMS = ModelParams()
+CONNECTIVITY = st.sampled_from([ModelParams(), ModelParams(connectivity=8)])
 
 
 def assert_same(a, b) -> None:  # type: ignore[no-untyped-def]
@@ -32,8 +33,8 @@ def toggled(lay: Layout, cells: list[tuple[int, int]]) -> Layout | None:
 
 
 @settings(max_examples=40, deadline=None)
-@given(small_layouts(max_w=7, max_h=6, max_goals=3), st.data())
-def test_tiles_blocked_or_freed(lay: Layout, data: st.DataObject) -> None:
+@given(small_layouts(max_w=7, max_h=6, max_goals=3), CONNECTIVITY, st.data())
+def test_tiles_blocked_or_freed(lay: Layout, params: ModelParams, data: st.DataObject) -> None:
     n = data.draw(st.integers(1, 3))
     cells = data.draw(
         st.lists(
@@ -47,13 +48,15 @@ def test_tiles_blocked_or_freed(lay: Layout, data: st.DataObject) -> None:
     if new is None:
         return
     assert_same(
-        rebuild(lay, build_policy_fast(lay, PARAMS), new, PARAMS), build_policy_fast(new, PARAMS)
+        rebuild(lay, build_policy_fast(lay, params), new, params), build_policy_fast(new, params)
     )
 
 
 @settings(max_examples=25, deadline=None)
-@given(small_layouts(max_w=7, max_h=6, max_goals=3), st.data())
-def test_goals_added_removed_or_moved(lay: Layout, data: st.DataObject) -> None:
+@given(small_layouts(max_w=7, max_h=6, max_goals=3), CONNECTIVITY, st.data())
+def test_goals_added_removed_or_moved(
+    lay: Layout, params: ModelParams, data: st.DataObject
+) -> None:
     cells = [tuple(c) for c in lay.cells.tolist()]
     free_spots = [c for c in cells if c not in {g.cell for g in lay.goals}]
     goals = list(lay.goals)
@@ -67,11 +70,12 @@ def test_goals_added_removed_or_moved(lay: Layout, data: st.DataObject) -> None:
         goals[i] = Goal(goals[i].id, data.draw(st.sampled_from(free_spots)))
     new = Layout(lay.name, lay.free, tuple(goals))
     assert_same(
-        rebuild(lay, build_policy_fast(lay, PARAMS), new, PARAMS), build_policy_fast(new, PARAMS)
+        rebuild(lay, build_policy_fast(lay, params), new, params), build_policy_fast(new, params)
     )
 
 
-def test_moved_rack_block_reuses_most_orientations() -> None:
+@pytest.mark.parametrize("params", [ModelParams(), ModelParams(connectivity=8)], ids=["c4", "c8"])
+def test_moved_rack_block_reuses_most_orientations(params: ModelParams) -> None:
     rows = [
         "..................",
         ".####..####..####.",
@@ -86,7 +90,7 @@ def test_moved_rack_block_reuses_most_orientations() -> None:
     moved[1] = ".####...####.####."
     moved[2] = ".####...####.####."
     new = layout_from_rows(moved, {"a": (0, 0), "b": (17, 6), "c": (8, 3)})
-    old_tables = build_policy_fast(lay, PARAMS)
-    todo, _ = plan_reuse(lay, old_tables, new)
+    old_tables = build_policy_fast(lay, params)
+    todo, _ = plan_reuse(lay, old_tables, new, params.connectivity)
     assert 0 < todo.mean() < 0.8
-    assert_same(rebuild(lay, old_tables, new, PARAMS), build_policy_fast(new, PARAMS))
+    assert_same(rebuild(lay, old_tables, new, params), build_policy_fast(new, params))

@@ -63,6 +63,11 @@ class ModelSection(BaseModel):
     eps_r: float = 3.0
     eta: float = 0.01
     max_iterations: int = 100_000
+    connectivity: Literal[4, 8] = Field(
+        default=4,
+        description="Moves of the MDP and of the pose-to-action rules: 4 (the paper) or 8 "
+        "(also the four diagonal moves; see docs/model.md, Extensions).",
+    )
     hmm: HmmSection = HmmSection()
     tracking: TrackingSection = TrackingSection()
 

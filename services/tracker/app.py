@@ -218,7 +218,7 @@ class TrackerService:
         if track is None:
             track = self.take_over(worker)
         motion, steps, rejection = ingest_pose(
-            model.layout, model.tracking, track.motion, pose.to_pose()
+            model.layout, model.tracking, track.motion, pose.to_pose(), model.connectivity
         )
         if rejection is not None:
             self.reject(worker, pose.t_s, rejection.code, rejection.message, key)

@@ -67,7 +67,7 @@ def float32_is_safe(q: npt.NDArray[np.float64]) -> bool:
 
 
 def _float32_safe_one(q: npt.NDArray[np.float64]) -> bool:
-    """:func:`float32_is_safe` for one hypothesis, ``q`` ``(S, 7)``."""
+    """:func:`float32_is_safe` for one hypothesis, ``q`` ``(S, A)``."""
     q32 = q.astype(np.float32).astype(np.float64)
     scale = np.maximum(1.0, np.abs(q).max(axis=1))
     tie = TIE_REL * scale

@@ -33,13 +33,13 @@ def observe(q_state: FloatArray, reachable: npt.NDArray[np.bool_], action: Actio
     ``O_g = (Q[a] - Q[worst]) / (Q[best] - Q[worst])``. Degenerate cases:
 
     * goal unreachable from the cell: ``O_g = 0`` and inconsistent (no action leads there);
-    * all seven gains equal (within a relative ``1e-9``): ``O_g = 1`` and consistent (no action
+    * all gains equal (within a relative ``1e-9``): ``O_g = 1`` and consistent (no action
       contradicts the hypothesis);
     * standing on the goal: no special case; ``stay`` and turns keep the worker on the goal
       (gain ``pi``) so they score 1, and moves that leave it score lower.
 
     Args:
-        q_state: ``(G, 7)`` expected value gains of the state the action was taken from.
+        q_state: ``(G, A)`` expected value gains of the state the action was taken from.
         reachable: ``(G,)`` bool, goal reachable from the state's cell.
         action: The action taken.
     """
@@ -61,7 +61,7 @@ def observe(q_state: FloatArray, reachable: npt.NDArray[np.bool_], action: Actio
 def observe_state(
     q: FloatArray, reachable: npt.NDArray[np.bool_], state: int, action: Action
 ) -> Observation:
-    """:func:`observe` for state index ``state`` of full tables ``q`` ``(G, S, 7)`` and
+    """:func:`observe` for state index ``state`` of full tables ``q`` ``(G, S, A)`` and
     ``reachable`` ``(G, C)``."""
     return observe(q[:, state, :], reachable[:, state // N_HEADINGS], action)
 
@@ -70,7 +70,7 @@ def optimal_actions(q: FloatArray) -> tuple[npt.NDArray[np.int64], npt.NDArray[n
     """Optimal and worst intended action per hypothesis and state.
 
     Args:
-        q: ``(G, S, 7)`` expected value gains.
+        q: ``(G, S, A)`` expected value gains.
 
     Returns:
         ``(best, worst)``, each ``(G, S)`` int action indices (first in action order on ties).

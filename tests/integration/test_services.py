@@ -280,6 +280,47 @@ def test_poses_are_held_until_tables_arrive_and_the_oldest_dropped(
         assert pinned.stop() == 0, pinned.log()
 
 
+def test_an_eight_connected_layout_is_tracked_like_replay(system: System, tmp_path: Path) -> None:
+    """A layout whose model has ``connectivity: 8``: the cache builds 11-action tables and a
+    tracker pinned to it publishes replay's estimates, diagonal moves included."""
+    s = system.session
+    layout = tmp_path / "diag8.json"
+    layout.write_text(
+        json.dumps(
+            {
+                "name": "diag8",
+                "grid": ["........", "##......", "........", "......##", "........"],
+                "goals": [{"id": "ne", "cell": [7, 4]}, {"id": "e", "cell": [7, 0]}],
+                "model": {"connectivity": 8},
+            }
+        )
+    )
+    csv = tmp_path / "diag8.csv"
+    walk = [(i * 0.5, 0.5 + 0.7 * i, 0.5 + 0.55 * i) for i in range(8)]
+    csv.write_text("t_s,x_m,y_m\n" + "".join(f"{t},{x},{y}\n" for t, x, y in walk))
+    want = replay_records(layout, csv)
+    assert any(r["action"] in ("up_right", "up_left", "down_right", "down_left") for r in want)
+    pinned = start_service(
+        "services.tracker", system.endpoint, system.log_dir, "--layout-id", "diag8",
+        "--instance", "diag8",
+    )  # fmt: skip
+    try:
+        wait_until("the diag8 tracker", lambda: tokens(s, K.service("tracker", "diag8")))
+        s.put(K.layout("diag8"), layout.read_bytes())
+        wait_until("the diag8 tables", lambda: ready_status(s, K, "diag8"))
+        for t, x, y in walk:
+            s.put(K.worker_pose("d1"), pose_bytes(t, x, y, None))
+
+        def got() -> list[dict[str, Any]]:
+            return [i for i in intents_of(system, "d1") if i["layout_id"] == "diag8"]
+
+        wait_until("the diagonal walk's estimates", lambda: len(got()) >= len(want))
+        for g, e in zip(got(), want, strict=True):
+            assert differences({k: g[k] for k in e}, e) == []
+    finally:
+        assert pinned.stop() == 0, pinned.log()
+
+
 def test_the_tracker_follows_activations_and_survives_an_unknown_one(system: System) -> None:
     """Last test of the module: it leaves ``tiny`` active."""
     s = system.session

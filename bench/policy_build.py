@@ -2,12 +2,16 @@
 
     .venv/bin/python bench/policy_build.py            # all cases
     .venv/bin/python bench/policy_build.py --quick    # paper map and one warehouse only
+    .venv/bin/python bench/policy_build.py --quick --connectivity 8   # also 8-connected builds
 
 Each case runs in a fresh process, so its peak memory is its own. Printed per case: states,
 goals, cold seconds, incremental seconds (one rack block moved), peak MB, table bytes; then two
 ratios measured in the same run: against the straightforward reference implementation on the
 paper map, and the value-iteration sweep against pymdptoolbox's ``ValueIteration`` on the
 identical MDP; then the fitted growth exponents of the cold build in free cells and in goals.
+With ``--connectivity 8`` every warehouse case is also built with diagonal moves
+(``ModelParams.connectivity = 8``), and the 8-connected cold and incremental times are printed
+as ratios against the 4-connected ones of the same run.
 
 Maps come from ``$AISLESIGHT_DATA_DIR/maps/movingai`` (default: a ``shared/data`` folder next to the
 repository); where they are absent, the generated Moving-AI-like warehouse stands in and the
@@ -101,12 +105,13 @@ def run_case(spec: dict[str, object]) -> dict[str, object]:
         if maybe is None:
             return {"map": name, "skipped": "map file not found"}
         layout = maybe
-    params = ModelParams()
+    params = ModelParams(connectivity=int(spec.get("connectivity", 4)))  # type: ignore[call-overload]
     start = time.perf_counter()
     tables = build_policy_fast(layout, params)
     cold = time.perf_counter() - start
     out: dict[str, object] = {
         "map": name,
+        "connectivity": params.connectivity,
         "cells": layout.n_cells,
         "states": layout.n_states,
         "goals": len(layout.goals),
@@ -134,6 +139,7 @@ def _warm() -> None:
 
     tiny = Layout("warm", parse_grid(["....", ".#..", "...."]), (Goal("a", (3, 2)),))
     build_policy_fast(tiny, ModelParams())
+    build_policy_fast(tiny, ModelParams(connectivity=8))
 
 
 def reference_ratio() -> tuple[float, float]:
@@ -249,6 +255,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--case", help=argparse.SUPPRESS)
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--connectivity", type=int, choices=(4, 8), default=4)
     args = parser.parse_args()
     if args.case:
         print(json.dumps(run_case(json.loads(args.case))))
@@ -259,9 +266,11 @@ def main() -> None:
     if not args.quick:
         specs += [{"map": WAREHOUSES[3], "goals": 20, "incremental": True}]
         specs += [{"map": WAREHOUSES[0], "goals": g, "incremental": False} for g in (1, 5, 20)]
+    if args.connectivity == 8:
+        specs += [{**s, "connectivity": 8} for s in specs if s["map"] != "paper"]
     rows = [spawn(s) for s in specs]
     print(
-        f"{'map':<26}{'states':>9}{'goals':>6}{'iters':>6}{'cold s':>9}{'incr s':>9}"
+        f"{'map':<26}{'conn':>5}{'states':>9}{'goals':>6}{'iters':>6}{'cold s':>9}{'incr s':>9}"
         f"{'peak MB':>9}{'bytes':>12}"
     )
     for r in rows:
@@ -270,9 +279,19 @@ def main() -> None:
             continue
         incr = f"{r['incremental_s']:.2f}" if "incremental_s" in r else "-"
         print(
-            f"{r['map']:<26}{r['states']:>9}{r['goals']:>6}{r['iterations']:>6}"
-            f"{r['cold_s']:>9.2f}{incr:>9}{r['peak_mb']:>9.0f}{r['bytes']:>12}"
+            f"{r['map']:<26}{r['connectivity']:>5}{r['states']:>9}{r['goals']:>6}"
+            f"{r['iterations']:>6}{r['cold_s']:>9.2f}{incr:>9}{r['peak_mb']:>9.0f}{r['bytes']:>12}"
         )
+    four = {(r["map"], r["goals"]): r for r in rows if r.get("connectivity") == 4}
+    for r in rows:
+        base = four.get((r.get("map"), r.get("goals")))
+        if r.get("connectivity") != 8 or base is None:
+            continue
+        line = f"8- vs 4-connected, {r['map']}, {r['goals']} goals: cold "
+        line += f"{float(r['cold_s']) / float(base['cold_s']):.2f}x"
+        if "incremental_s" in r and "incremental_s" in base:
+            line += f", incremental {float(r['incremental_s']) / float(base['incremental_s']):.2f}x"
+        print(line)
     ref_s, fast_s = reference_ratio()
     print(
         f"\nreference implementation on the paper map: {ref_s:.2f} s; fast build "
@@ -286,6 +305,7 @@ def main() -> None:
         f"{theirs * 1000:.2f} ms, ours {ours * 1000:.2f} ms, ratio {theirs / ours:.1f}x "
         f"(max |V| difference after the same sweeps {diff:.1e})"
     )
+    rows = [r for r in rows if r.get("connectivity", 4) == 4]  # growth fits: the paper's model
     ten = [r for r in rows if "cold_s" in r and r["goals"] == 10 and r["map"] != "paper"]
     if len(ten) >= 2:
         k = exponent([float(r["cells"]) for r in ten], [float(r["cold_s"]) for r in ten])

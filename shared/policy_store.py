@@ -44,12 +44,23 @@ class PolicyStoreError(ValueError):
     """A stored policy file is unreadable, corrupt or for another layout."""
 
 
+KEY_NEUTRAL_FIELDS = {"connectivity": 4}
+"""Model fields added after tables were first stored, with the value under which the tables
+are what they were before the field existed: left out of the key at that value, so an upgrade
+does not rebuild (or orphan) every stored table."""
+
+
 def policy_key(layout: Layout, params: ModelParams) -> str:
     """Content address of a layout's tables: hash of geometry, goals and model parameters."""
+    fields = {
+        k: v
+        for k, v in params.as_dict().items()
+        if not (k in KEY_NEUTRAL_FIELDS and v == KEY_NEUTRAL_FIELDS[k])
+    }
     h = hashlib.sha256()
     h.update(f"aislesight-policy-v{FORMAT_VERSION}|".encode())
     h.update(layout.fingerprint().encode())
-    h.update(json.dumps(params.as_dict(), sort_keys=True).encode())
+    h.update(json.dumps(fields, sort_keys=True).encode())
     return h.hexdigest()[:32]
 
 

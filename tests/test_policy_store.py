@@ -41,9 +41,23 @@ def test_key_depends_on_layout_and_parameters() -> None:
         policy_key(LAY, ModelParams()),
         policy_key(other, ModelParams()),
         policy_key(LAY, ModelParams(gamma=0.99)),
+        policy_key(LAY, ModelParams(connectivity=8)),
     }
-    assert len(keys) == 3
+    assert len(keys) == 4
     assert policy_key(LAY, ModelParams()) == policy_key(LAY, ModelParams())
+
+
+def test_the_paper_models_key_is_the_one_from_before_connectivity_existed() -> None:
+    """Tables stored before ``connectivity`` was a field are 4-connected: still found."""
+    import hashlib
+    import json
+
+    before = {k: v for k, v in ModelParams(gamma=0.99).as_dict().items() if k != "connectivity"}
+    h = hashlib.sha256()
+    h.update(b"aislesight-policy-v1|")
+    h.update(LAY.fingerprint().encode())
+    h.update(json.dumps(before, sort_keys=True).encode())
+    assert policy_key(LAY, ModelParams(gamma=0.99)) == h.hexdigest()[:32]
 
 
 def test_corruption_is_detected(tmp_path: Path, tables) -> None:  # type: ignore[no-untyped-def]

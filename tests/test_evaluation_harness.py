@@ -183,3 +183,23 @@ def test_real_thor_segments_load() -> None:
     assert imported.layout.cell_size_m == 0.5 and len(imported.layout.goals) == 5
     assert 0 < len(segs.walks) <= segs.n_segments
     assert len(segs.walks) + len(segs.dropped) == segs.n_segments
+
+
+def test_change_scores_on_a_hand_made_walk() -> None:
+    """Old goal 0, new goal 1, switch at row 1: goal 0 stops being first at row 2 (a tie is
+    not first), goal 1 is first from row 3 on; delays 1 and 2 steps. The drop of the old goal
+    counts only where it was first before the switch (not in the second walk)."""
+    from collections import Counter
+
+    from shared.evaluation.harness import WalkRun, change_scores
+
+    probs = np.array([[0.8, 0.2], [0.7, 0.3], [0.5, 0.5], [0.3, 0.7], [0.2, 0.8]])
+    walk = Walk("c", "change", (), true_goal=1, first_goal=0, switch_pose=0)
+    run = WalkRun(walk, {"engine": probs}, {}, {}, Counter(), switch_row=1)
+    never = WalkRun(walk, {"engine": probs[:, ::-1].copy()}, {}, {}, Counter(), switch_row=1)
+    scores = change_scores([run, never], "engine")
+    assert scores["delays"] == [2.0, None]
+    assert scores["old_goal_dropped"]["delays"] == [1.0]
+    assert scores["old_goal_dropped"]["n_walks"] == 1
+    assert scores["old_goal_dropped"]["share_within_5"] == 1.0
+    assert scores["never"] == 1 and scores["old_goal_dropped"]["never"] == 0

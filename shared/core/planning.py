@@ -45,8 +45,10 @@ UNREACHABLE = -1
 _BATCH_ELEMENTS = 4_000_000  # states x cells per DP batch (bounds memory to ~100 MB)
 SQRT2 = math.sqrt(2.0)
 DIST_TOL = 1e-9
-"""Two octile distances closer than this (in cells) are equal: distinct lengths ``a + b sqrt 2``
-of maps up to millions of cells differ by far more."""
+"""Relative tolerance: two octile distances ``d`` closer than ``DIST_TOL * max(1, d)`` cells are
+equal. Summation error grows about like ``d * 1e-16`` per step, while two distinct lengths
+``a + b sqrt 2`` with ``d`` below 10,000 cells differ by more than ``1 / (3 d)`` (continued
+fractions of ``sqrt 2``), so both sides are many orders of magnitude away."""
 
 
 def move_table(layout: Layout, connectivity: int = 4) -> IntArray:
@@ -141,7 +143,8 @@ def successor_table(
     step = np.broadcast_to(lengths[None, :], nbr.shape)
     closer = np.zeros_like(ok)
     there = np.asarray(dist, np.float64)[nbr[ok]]
-    closer[ok] = (there >= 0) & (np.abs(here[ok] - step[ok] - there) <= DIST_TOL)
+    tol = DIST_TOL * np.maximum(1.0, here[ok])
+    closer[ok] = (there >= 0) & (np.abs(here[ok] - step[ok] - there) <= tol)
     closer &= (np.asarray(dist) > 0)[:, None]
     return np.where(closer, nbr, -1)
 

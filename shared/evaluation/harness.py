@@ -340,18 +340,38 @@ def irrational_scores(
 def change_scores(runs: Sequence[WalkRun], method: str) -> dict[str, Any]:
     """Change-of-mind delays (steps) of one method."""
     delays: list[float | None] = []
+    drops: list[float | None] = []
     for r in runs:
         if r.walk.kind != "change" or r.switch_row is None or r.walk.true_goal is None:
             continue
         d = m.change_of_mind_delay(r.probs[method], r.walk.true_goal, r.switch_row)
         delays.append(None if d is None else float(d))
-    within = [d is not None and d <= 5 for d in delays]
+        before = r.switch_row - 1
+        if (
+            r.walk.first_goal is not None
+            and before >= 0
+            and m.is_first(r.probs[method][before], r.walk.first_goal)
+        ):  # only walks where the method named the old goal when the worker changed his mind
+            o = m.first_loses_first(r.probs[method], r.walk.first_goal, r.switch_row)
+            drops.append(None if o is None else float(o))
+
+    def share_within_5(values: list[float | None]) -> float | None:
+        within = [float(v is not None and v <= 5) for v in values]
+        return _fmt(m.nanmean(within)) if values else None
+
     return {
         "n_walks": len(delays),
         "median_delay_steps": m.median_with_never(delays),
         "never": sum(d is None for d in delays),
-        "share_within_5": _fmt(m.nanmean([float(w) for w in within])) if delays else None,
+        "share_within_5": share_within_5(delays),
         "delays": delays,
+        "old_goal_dropped": {
+            "n_walks": len(drops),
+            "median_steps": m.median_with_never(drops),
+            "never": sum(d is None for d in drops),
+            "share_within_5": share_within_5(drops),
+            "delays": drops,
+        },
     }
 
 

@@ -89,6 +89,9 @@ def warehouse_markdown(section: dict[str, Any]) -> list[str]:
         "change delay median",
         "never",
         "share ≤ 5 steps",
+        "old goal dropped: walks",
+        "median",
+        "share ≤ 5 steps",
     ]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for meth in METHODS:
@@ -109,6 +112,9 @@ def warehouse_markdown(section: dict[str, Any]) -> list[str]:
                 _num(ch["median_delay_steps"], 1),
                 f"{ch['never']}/{ch['n_walks']}",
                 _num(ch["share_within_5"], 2),
+                f"{ch['old_goal_dropped']['n_walks']}/{ch['n_walks']}",
+                _num(ch["old_goal_dropped"]["median_steps"], 1),
+                _num(ch["old_goal_dropped"]["share_within_5"], 2),
             ]
             lines.append("| " + " | ".join(row) + " |")
     lines.append("")

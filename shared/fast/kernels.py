@@ -15,13 +15,13 @@ from numba import njit, prange
 
 ANGLE_TOL = 1e-9
 TWO_PI = 2.0 * math.pi
-DIST_TOL = 1e-9  # shared.core.planning.DIST_TOL
+DIST_TOL = 1e-9  # shared.core.planning.DIST_TOL (relative)
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _closer(dist_u, step, dist_v):
     """``v`` is one move of length ``step`` closer to the goal than ``u``."""
-    return dist_v >= 0.0 and abs(dist_u - step - dist_v) <= DIST_TOL
+    return dist_v >= 0.0 and abs(dist_u - step - dist_v) <= DIST_TOL * max(1.0, dist_u)
 
 
 @njit(cache=True, nogil=True)

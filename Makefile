@@ -43,7 +43,8 @@ test: lint types pytest
 
 bench: install
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
-	$(BIN)/python bench/policy_build.py
+	$(BIN)/python bench/policy_build.py --connectivity 8
+	$(BIN)/python bench/core_step.py
 
 bench-services: install
 	$(BIN)/python bench/tracker_load.py --workers 1000 --rate-hz 2 --burst-workers 400

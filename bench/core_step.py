@@ -1,0 +1,118 @@
+"""Online cost of the core per pose, paper model against 8-connected moves. One command::
+
+    .venv/bin/python bench/core_step.py [--poses N] [--seed S]
+
+A generated open floor (40 x 40 cells of 0.5 m, a few rack blocks, 5 goals, self-contained)
+and seeded walks between random free points at 1.2 m/s, sampled at 2.5 Hz with 5 cm of noise
+and no heading (taken from the motion, as for THÖR). The same poses go through
+``shared.core.intent.advance`` with the tables of ``ModelParams()`` (4-connected, the paper)
+and of ``ModelParams(connectivity=8)``; tables are built first and not timed. Printed: poses,
+steps, microseconds per pose (median of 5 passes) and the 8- / 4-connected ratio measured in
+the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from shared.core.intent import IntentModel, advance, new_track  # noqa: E402
+from shared.core.layout import Goal, Layout  # noqa: E402
+from shared.core.motion import Pose  # noqa: E402
+from shared.core.params import ModelParams  # noqa: E402
+from shared.fast.build import build_policy_fast  # noqa: E402
+
+CELL_M = 0.5
+SPEED_MPS = 1.2
+RATE_HZ = 2.5
+
+
+def open_floor() -> Layout:
+    """40 x 40 cells with four rack blocks and five goals along the walls."""
+    free = np.ones((40, 40), dtype=bool)
+    for x0, y0 in ((8, 8), (26, 8), (8, 26), (26, 26)):
+        free[y0 : y0 + 6, x0 : x0 + 6] = False
+    goals = ((2, 37), (37, 37), (20, 20), (2, 2), (37, 2))
+    return Layout(
+        "open-floor",
+        free,
+        tuple(Goal(f"g{i}", c) for i, c in enumerate(goals)),
+        cell_size_m=CELL_M,
+    )
+
+
+def walks(layout: Layout, n_poses: int, seed: int) -> list[list[Pose]]:
+    """Straight legs between random free points, re-drawn where a leg crosses a rack."""
+    rng = np.random.default_rng(seed)
+    cells = layout.cells
+    out: list[list[Pose]] = []
+    poses: list[Pose] = []
+    t = 0.0
+    pos = (cells[0] + 0.5) * CELL_M
+    while sum(map(len, out)) + len(poses) < n_poses:
+        target = (cells[rng.integers(len(cells))] + 0.5) * CELL_M
+        n = max(1, int(np.linalg.norm(target - pos) / (SPEED_MPS / RATE_HZ)))
+        leg = [pos + (target - pos) * (i + 1) / n for i in range(n)]
+        noisy = [p + rng.normal(0.0, 0.05, 2) for p in leg]
+        if not all(layout.is_free(int(p[0] // CELL_M), int(p[1] // CELL_M)) for p in noisy):
+            continue
+        for p in noisy:
+            t += 1.0 / RATE_HZ
+            poses.append(Pose(t, float(p[0]), float(p[1]), None))
+        pos = target
+        if len(poses) >= 400:  # one worker's walk; the next starts fresh
+            out.append(poses)
+            poses, t = [], 0.0
+    if poses:
+        out.append(poses)
+    return out
+
+
+def run(model: IntentModel, walk_list: list[list[Pose]]) -> tuple[float, int, int]:
+    """Seconds for every pose of every walk, poses fed, steps produced."""
+    steps = poses = 0
+    start = time.perf_counter()
+    for walk in walk_list:
+        track = new_track(model)
+        for pose in walk:
+            track, estimates, rejection = advance(model, track, pose)
+            assert rejection is None, rejection
+            steps += len(estimates)
+            poses += 1
+    return time.perf_counter() - start, poses, steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--poses", type=int, default=20_000)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    layout = open_floor()
+    walk_list = walks(layout, args.poses, args.seed)
+    per_pose: dict[int, float] = {}
+    print(f"{'connectivity':>12}{'poses':>8}{'steps':>8}{'us/pose':>10}")
+    for conn in (4, 8):
+        model = IntentModel(layout, build_policy_fast(layout, ModelParams(connectivity=conn)))
+        run(model, walk_list[:2])  # warm the observation memo's code paths
+        times = []
+        for _ in range(5):
+            model = IntentModel(layout, model.tables)  # a cold memo every pass
+            seconds, poses, steps = run(model, walk_list)
+            times.append(seconds)
+        per_pose[conn] = statistics.median(times) / poses * 1e6
+        print(f"{conn:>12}{poses:>8}{steps:>8}{per_pose[conn]:>10.1f}")
+    print(f"8- / 4-connected per pose: {per_pose[8] / per_pose[4]:.2f}x")
+    assert math.isfinite(per_pose[8])
+
+
+if __name__ == "__main__":
+    main()

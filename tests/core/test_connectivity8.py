@@ -1,4 +1,9 @@
-"""The 8-connected extension (``ModelParams.connectivity = 8``) against the reference oracle."""
+"""The 8-connected extension (``ModelParams.connectivity = 8``).
+
+The oracle comparisons of the successor table, the vision-biased paths, their orientation and
+value iteration run for both connectivities in ``test_mdp.py`` and ``test_planning.py``; the
+compiled path in ``tests/fast``.
+"""
 
 import math
 
@@ -13,7 +18,7 @@ from shared.core.layout import Layout
 from shared.core.mdp import next_state_table
 from shared.core.motion import MotionState, Pose, ingest_pose, walk_actions
 from shared.core.params import ModelParams, TrackingParams
-from shared.core.planning import average_orientation, distance_fields, summarise_paths, vision_path
+from shared.core.planning import distance_fields
 from shared.core.policy import build_policy
 from tests.helpers import layout_from_rows, small_layouts
 
@@ -43,17 +48,6 @@ def test_diagonal_slip_and_cost() -> None:
     assert not action_costs(4, 3.0).any()
 
 
-@settings(max_examples=40, deadline=None)
-@given(small_layouts())
-def test_successor_table_matches_reference(lay: Layout) -> None:
-    nxt = next_state_table(lay, 8)
-    assert nxt.shape == (lay.n_states, 11)
-    for s in range(lay.n_states):
-        for a, name in enumerate(ref.actions(8)):
-            expect = ref.realise(lay, lay.state_tuple(s), name)
-            assert lay.state_tuple(int(nxt[s, a])) == expect
-
-
 def test_diagonal_moves_never_cut_a_corner() -> None:
     lay = layout_from_rows(["..", ".#"], {"g": (0, 1)})  # the rack is (1, 0), south-east
     nxt = next_state_table(lay, 8)
@@ -77,41 +71,6 @@ def test_octile_distances_match_reference(lay: Layout) -> None:
             want = -1.0 if ab is None else ab[0] + ab[1] * math.sqrt(2.0)
             assert dist[g, c] == pytest.approx(want, abs=1e-12)
     assert np.array_equal(dist >= 0, distance_fields(lay) >= 0)  # same reachability
-
-
-@settings(max_examples=25, deadline=None)
-@given(small_layouts(max_w=5, max_h=5, max_goals=2))
-def test_vision_paths_match_exhaustive_reference(lay: Layout) -> None:
-    for s in range(lay.n_states):
-        state = lay.state_tuple(s)
-        for g, goal in enumerate(lay.goals):
-            assert vision_path(lay, C8, g, s) == ref.vision_path(lay, C8, state, goal.cell)
-
-
-@settings(max_examples=25, deadline=None)
-@given(small_layouts(max_w=6, max_h=5, max_goals=2))
-def test_average_orientation_matches_reference(lay: Layout) -> None:
-    states = np.arange(lay.n_states)
-    for g, goal in enumerate(lay.goals):
-        theta = average_orientation(summarise_paths(lay, C8, g, states), states)
-        for s in states:
-            expect = ref.average_orientation(lay, C8, lay.state_tuple(int(s)), goal.cell)
-            assert abs(math.remainder(float(theta[s]) - expect, 2 * math.pi)) < 1e-9
-
-
-@settings(max_examples=15, deadline=None)
-@given(small_layouts(max_w=5, max_h=4, max_goals=2))
-def test_value_iteration_matches_reference(lay: Layout) -> None:
-    params = ModelParams(gamma=0.95, eta=1e-9, connectivity=8)
-    tables = build_policy(lay, params)
-    assert tables.q.shape == (len(lay.goals), lay.n_states, 11)
-    v, q, _ = ref.solve(lay, params)
-    for g, gid in enumerate(lay.goal_ids):
-        for s in range(lay.n_states):
-            st = lay.state_tuple(s)
-            assert tables.v[g, s] == pytest.approx(v[(gid, st)], abs=1e-6)
-            for a, name in enumerate(ref.actions(8)):
-                assert tables.q[g, s, a] == pytest.approx(q[(gid, st, name)], abs=1e-6)
 
 
 def test_diagonal_shortcut_is_optimal_in_the_open() -> None:

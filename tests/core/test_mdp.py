@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shared.core import reference as ref
 from shared.core.actions import N_ACTIONS, Action, slip_matrix
@@ -32,11 +33,12 @@ def test_slip_matrix_is_the_papers() -> None:
 
 
 @settings(max_examples=40, deadline=None)
-@given(small_layouts())
-def test_successor_table_matches_reference(lay: Layout) -> None:
-    nxt = next_state_table(lay)
+@given(small_layouts(), st.sampled_from([4, 8]))
+def test_successor_table_matches_reference(lay: Layout, conn: int) -> None:
+    nxt = next_state_table(lay, conn)
+    assert nxt.shape == (lay.n_states, len(ref.actions(conn)))
     for s in range(lay.n_states):
-        for a, name in enumerate(ref.ACTIONS):
+        for a, name in enumerate(ref.actions(conn)):
             expect = ref.realise(lay, lay.state_tuple(s), name)
             assert lay.state_tuple(int(nxt[s, a])) == expect
 
@@ -52,16 +54,17 @@ def test_blocked_moves_put_their_mass_on_stay() -> None:
 
 
 @settings(max_examples=15, deadline=None)
-@given(small_layouts(max_w=5, max_h=4, max_goals=2))
-def test_value_iteration_matches_reference(lay: Layout) -> None:
-    params = ModelParams(gamma=0.95, eta=1e-9)
+@given(small_layouts(max_w=5, max_h=4, max_goals=2), st.sampled_from([4, 8]))
+def test_value_iteration_matches_reference(lay: Layout, conn: int) -> None:
+    params = ModelParams(gamma=0.95, eta=1e-9, connectivity=conn)
     tables = build_policy(lay, params)
+    assert tables.q.shape == (len(lay.goals), lay.n_states, len(ref.actions(conn)))
     v, q, _ = ref.solve(lay, params)
     for g, gid in enumerate(lay.goal_ids):
         for s in range(lay.n_states):
             st = lay.state_tuple(s)
             assert tables.v[g, s] == pytest.approx(v[(gid, st)], abs=1e-6)
-            for a, name in enumerate(ref.ACTIONS):
+            for a, name in enumerate(ref.actions(conn)):
                 assert tables.q[g, s, a] == pytest.approx(q[(gid, st, name)], abs=1e-6)
 
 

@@ -37,9 +37,13 @@ def test_distances_match_reference(lay: Layout) -> None:
 
 
 @settings(max_examples=25, deadline=None)
-@given(small_layouts(max_w=5, max_h=5, max_goals=2), st.sampled_from([90.0, 120.0]))
-def test_vision_paths_match_exhaustive_reference(lay: Layout, fov: float) -> None:
-    params = ModelParams(fov_deg=fov)
+@given(
+    small_layouts(max_w=5, max_h=5, max_goals=2),
+    st.sampled_from([90.0, 120.0]),
+    st.sampled_from([4, 8]),
+)
+def test_vision_paths_match_exhaustive_reference(lay: Layout, fov: float, conn: int) -> None:
+    params = ModelParams(fov_deg=fov, connectivity=conn)
     for s in range(lay.n_states):
         state = lay.state_tuple(s)
         for g, goal in enumerate(lay.goals):
@@ -77,9 +81,9 @@ def test_the_papers_astar_can_miss_the_most_visible_shortest_path() -> None:
 
 
 @settings(max_examples=25, deadline=None)
-@given(small_layouts(max_w=6, max_h=5, max_goals=2))
-def test_average_orientation_matches_reference(lay: Layout) -> None:
-    params = ModelParams()
+@given(small_layouts(max_w=6, max_h=5, max_goals=2), st.sampled_from([4, 8]))
+def test_average_orientation_matches_reference(lay: Layout, conn: int) -> None:
+    params = ModelParams(connectivity=conn)
     states = np.arange(lay.n_states)
     for g, goal in enumerate(lay.goals):
         theta = average_orientation(summarise_paths(lay, params, g, states), states)

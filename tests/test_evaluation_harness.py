@@ -203,3 +203,40 @@ def test_change_scores_on_a_hand_made_walk() -> None:
     assert scores["old_goal_dropped"]["n_walks"] == 1
     assert scores["old_goal_dropped"]["share_within_5"] == 1.0
     assert scores["never"] == 1 and scores["old_goal_dropped"]["never"] == 0
+
+
+def test_the_documented_evaluation_command_parses() -> None:
+    """The one command at the top of docs/evaluation.md names only valid settings, and its
+    8-connected variants set what their names say."""
+    import re
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "evaluation.md").read_text()
+    block = doc.split("```", 2)[1]
+    assert "aislesight evaluate all" in block
+    variants = re.findall(r"--variant (\S+)", block)
+    parsed = parse_variants([], variants)
+    assert len(parsed) == len(variants) + 1 and "defaults" in parsed
+    assert parsed["c8"].model.connectivity == 8
+    floor = parsed["open-floor"]
+    assert (floor.model.connectivity, floor.hmm.window, floor.hmm.phi_threshold) == (8, 8, 0.6)
+    assert floor.tracking.heading_hysteresis_deg == 20 and floor.hmm.inference == "viterbi"
+    assert parsed["open-floor-fwd"].hmm.inference == "forward"
+
+
+def test_the_recommended_open_floor_model_section_is_the_measured_variant() -> None:
+    """The layout-file ``model`` snippet shown for open floors sets exactly the variant whose
+    figures docs/evaluation.md reports."""
+    import re
+
+    from shared.layout_file import parse_layout_json
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "evaluation.md").read_text()
+    snippets = [b.split("\n", 1)[1] for b in doc.split("```")[1::2] if b.startswith("json")]
+    shown = [s for s in snippets if '"window": 8' in s]
+    assert len(shown) == 1
+    model = json.loads("{" + shown[0].strip() + "}")["model"]
+    text = json.dumps({"name": "t", "grid": ["..."], "goals": [{"id": "g", "cell": [2, 0]}]})
+    loaded = parse_layout_json(text[:-1] + ', "model": ' + json.dumps(model) + "}")
+    measured = parse_variants([], [re.findall(r"--variant (open-floor:\S+)", doc)[0]])
+    v = measured["open-floor"]
+    assert (loaded.model, loaded.hmm, loaded.tracking) == (v.model, v.hmm, v.tracking)

@@ -13,7 +13,7 @@ class ModelParams:
     Attributes:
         fov_deg: Field of view, degrees, centred on the heading (paper: not given; 120).
         vision_range_m: Sight range in metres between cell centres; ``None`` = unlimited.
-        slip_eps: Slip probability of the 7x7 realisation matrix (paper: 0.1).
+        slip_eps: Slip probability of the realisation matrix (paper: 0.1).
         gamma: Discount factor of value iteration (paper: not given; see ``docs/model.md``).
         eps_r: Base cost of every action in the reward ``-(eps_r + |dtheta|)`` (paper: "a small
             number"; see ``docs/model.md``).

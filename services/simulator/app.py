@@ -95,10 +95,15 @@ def settings_from_args(args: argparse.Namespace, env: Mapping[str, str]) -> Sett
 
 
 def simulate(
-    session: zenoh.Session, settings: Settings, layout: Layout, stop: threading.Event
+    session: zenoh.Session,
+    settings: Settings,
+    layout: Layout,
+    stop: threading.Event,
+    connectivity: int = 4,
 ) -> int:
-    """Publish until ``stop`` (or the duration); returns the number of poses published."""
-    walkers = spawn_walkers(layout, settings.workers, settings.seed, settings.prefix)
+    """Publish until ``stop`` (or the duration); returns the number of poses published.
+    Walkers follow paths of the layout model's ``connectivity``."""
+    walkers = spawn_walkers(layout, settings.workers, settings.seed, settings.prefix, connectivity)
     publishers = {
         w.worker_id: session.declare_publisher(settings.keys.worker_pose(w.worker_id))
         for w in walkers
@@ -135,7 +140,7 @@ def simulate(
 def run(settings: Settings) -> int:
     """Open the session, simulate, close; SIGINT/SIGTERM stop it."""
     try:
-        layout = load_layout(settings.layout_file).layout
+        loaded = load_layout(settings.layout_file)
     except LayoutFileError as exc:
         print(f"aislesight simulate: {exc}", file=sys.stderr)
         return 2
@@ -144,7 +149,7 @@ def run(settings: Settings) -> int:
     if session is None:
         return 0
     try:
-        sent = simulate(session, settings, layout, stop)
+        sent = simulate(session, settings, loaded.layout, stop, loaded.model.connectivity)
     finally:
         session.close()  # type: ignore[no-untyped-call]
     log.info("published %d poses", sent)

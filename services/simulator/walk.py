@@ -1,4 +1,5 @@
-"""Simulated walkers: from goal to goal along shortest 4-connected paths, with position noise.
+"""Simulated walkers: from goal to goal along shortest paths (4-connected, or 8-connected on a
+layout whose model has ``connectivity: 8``), with position noise.
 
 Deterministic for a given seed; no zenoh here (``app`` publishes what :meth:`Walker.advance`
 returns).
@@ -10,7 +11,7 @@ import math
 import random
 from dataclasses import dataclass, field
 
-from shared.core.actions import MOVE_DELTAS, Action
+from shared.core.actions import move_deltas
 from shared.core.layout import Layout
 from shared.core.motion import pose_cell, walk_actions
 
@@ -24,13 +25,16 @@ def cell_centre(layout: Layout, cell: tuple[int, int]) -> tuple[float, float]:
     )
 
 
-def path_cells(layout: Layout, a: tuple[int, int], b: tuple[int, int]) -> list[tuple[int, int]]:
+def path_cells(
+    layout: Layout, a: tuple[int, int], b: tuple[int, int], connectivity: int = 4
+) -> list[tuple[int, int]]:
     """The cells of a shortest walk from ``a`` to ``b`` (excluding ``a``), empty if none."""
-    moves = walk_actions(layout, a, b, layout.n_cells)
+    moves = walk_actions(layout, a, b, layout.n_cells, connectivity)
+    deltas = dict(move_deltas(connectivity))
     cells: list[tuple[int, int]] = []
     cur = a
     for action in moves or []:
-        dx, dy = MOVE_DELTAS[int(action)] if action != Action.STAY else (0, 0)
+        dx, dy = deltas[action]
         cur = (cur[0] + dx, cur[1] + dy)
         cells.append(cur)
     return cells
@@ -45,6 +49,7 @@ class Walker:
         x_m, y_m: True position (metres); ``heading_rad``: direction of travel.
         waypoints: Cell centres still to walk through.
         rng: Its own seeded random source.
+        connectivity: Moves of its paths, the layout model's (4 or 8).
     """
 
     worker_id: str
@@ -54,6 +59,7 @@ class Walker:
     rng: random.Random
     waypoints: list[tuple[float, float]] = field(default_factory=list)
     pause_s: float = 0.0
+    connectivity: int = 4
 
     def _new_goal(self, layout: Layout) -> None:
         here = pose_cell(layout, self.x_m, self.y_m)
@@ -64,7 +70,8 @@ class Walker:
         if not goals:
             return
         target = self.rng.choice(goals)
-        self.waypoints = [cell_centre(layout, c) for c in path_cells(layout, here, target)]
+        path = path_cells(layout, here, target, self.connectivity)
+        self.waypoints = [cell_centre(layout, c) for c in path]
 
     def advance(
         self, layout: Layout, dt_s: float, speed_mps: float, noise_m: float
@@ -102,7 +109,9 @@ class Walker:
         return nx, ny, self.heading_rad
 
 
-def spawn_walkers(layout: Layout, n: int, seed: int, prefix: str = "sim") -> list[Walker]:
+def spawn_walkers(
+    layout: Layout, n: int, seed: int, prefix: str = "sim", connectivity: int = 4
+) -> list[Walker]:
     """``n`` walkers on distinct random free cells (repeating cells when there are fewer)."""
     rng = random.Random(seed)
     cells = [(int(c[0]), int(c[1])) for c in layout.cells]
@@ -110,5 +119,7 @@ def spawn_walkers(layout: Layout, n: int, seed: int, prefix: str = "sim") -> lis
     walkers = []
     for i in range(n):
         x, y = cell_centre(layout, cells[i % len(cells)])
-        walkers.append(Walker(f"{prefix}-{i + 1}", x, y, 0.0, random.Random(rng.getrandbits(64))))
+        walker_rng = random.Random(rng.getrandbits(64))
+        name = f"{prefix}-{i + 1}"
+        walkers.append(Walker(name, x, y, 0.0, walker_rng, connectivity=connectivity))
     return walkers

@@ -132,7 +132,13 @@ def report_markdown(report: dict[str, Any]) -> str:
 
 
 def plot_accuracy(report: dict[str, Any], path: str | Path) -> None:
-    """Top-1 accuracy against fraction observed, one panel per suite, one line per method."""
+    """Top-1 accuracy against fraction observed, one panel per suite.
+
+    One solid line per variant for the engine (the first variant thicker); the forward filter
+    and the cost baselines of the first variant only (the other variants' are in the tables),
+    in grey. One legend below the
+    panels, so no line is hidden.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -145,28 +151,46 @@ def plot_accuracy(report: dict[str, Any], path: str | Path) -> None:
         panels.append(("warehouse, goal-directed walks", report["warehouse"]["variants"]))
     if not panels:
         return
+    names = list(dict.fromkeys(n for _, variants in panels for n in variants))
+    tab20 = plt.get_cmap("tab20")
+    palette = [tab20(i) for i in range(20) if i not in (14, 15)]  # greys are the baselines
     fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 4.5), squeeze=False)
-    styles = {"engine": "-", "forward": "--", "cost": ":", "cost8": "-."}
+    baselines = {"forward": ("--", "0.35"), "cost": (":", "0.2"), "cost8": ("-.", "0.2")}
     for ax, (title, variants) in zip(axes[0], panels, strict=True):
         for vi, (vname, v) in enumerate(variants.items()):
             for meth in METHODS:
-                if meth.startswith("cost") and vi > 0:
-                    continue  # the baselines of the first variant only, to keep it readable
+                if meth != "engine" and vi > 0:
+                    continue
                 curve = v["methods"][meth]["curve"]
                 ys = [float("nan") if y is None else y for y in curve["top1"]]
+                style: str = "-"
+                colour: Any = palette[names.index(vname) % len(palette)]
+                if meth != "engine":
+                    style, colour = baselines[meth]
+                label = f"{METHOD_LABELS[meth]} [{vname}]" if meth != "engine" else vname
+                width = 2.4 if vi == 0 and meth == "engine" else 1.3  # the base variant stands out
                 ax.plot(
-                    curve["fractions"],
-                    ys,
-                    styles[meth],
-                    color=f"C{vi}",
-                    label=f"{METHOD_LABELS[meth]} [{vname}]",
-                )
+                    curve["fractions"], ys, style, color=colour, label=label, linewidth=width,
+                    zorder=3 if width > 2 else 2,
+                )  # fmt: skip
         ax.set_title(title)
         ax.set_xlabel("fraction of the walk observed")
         ax.set_ylabel("top-1 accuracy")
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
+    handles, labels = {}, []
+    for ax in axes[0]:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in handles:
+                handles[lab] = h
+                labels.append(lab)
+    ncol = 4
+    fig.legend(
+        [handles[lab] for lab in labels], labels, loc="lower center", ncol=ncol, fontsize=7,
+        title="engine per variant (solid); baselines of the first variant (grey)",
+        title_fontsize=7, frameon=False,
+    )  # fmt: skip
+    rows = -(-len(labels) // ncol)
+    fig.tight_layout(rect=(0.0, min(0.5, 0.045 * rows + 0.04), 1.0, 1.0))
     fig.savefig(path, dpi=110)
     plt.close(fig)

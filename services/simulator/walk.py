@@ -11,7 +11,7 @@ import math
 import random
 from dataclasses import dataclass, field
 
-from shared.core.actions import move_deltas
+from shared.core.actions import move_delta_map
 from shared.core.layout import Layout
 from shared.core.motion import pose_cell, walk_actions
 
@@ -30,7 +30,7 @@ def path_cells(
 ) -> list[tuple[int, int]]:
     """The cells of a shortest walk from ``a`` to ``b`` (excluding ``a``), empty if none."""
     moves = walk_actions(layout, a, b, layout.n_cells, connectivity)
-    deltas = dict(move_deltas(connectivity))
+    deltas = move_delta_map(connectivity)
     cells: list[tuple[int, int]] = []
     cur = a
     for action in moves or []:

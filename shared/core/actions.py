@@ -8,7 +8,10 @@ The extension ``ModelParams.connectivity = 8`` adds the four diagonal moves afte
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from enum import IntEnum
+from functools import cache
+from types import MappingProxyType
 
 import numpy as np
 import numpy.typing as npt
@@ -76,12 +79,20 @@ def n_actions(connectivity: int) -> int:
     return N_ACTIONS if connectivity == 4 else N_ACTIONS_8
 
 
+@cache
 def move_deltas(connectivity: int) -> tuple[tuple[Action, tuple[int, int]], ...]:
-    """``(action, (dx, dy))`` of every move of the model, 4-connected moves first."""
+    """``(action, (dx, dy))`` of every move of the model, 4-connected moves first (built once
+    per connectivity: the pose-to-action step asks on every cell change)."""
     moves = tuple(zip(MOVES, MOVE_DELTAS, strict=True))
     if n_actions(connectivity) == N_ACTIONS:
         return moves
     return moves + tuple(zip(DIAGONAL_MOVES, DIAGONAL_DELTAS, strict=True))
+
+
+@cache
+def move_delta_map(connectivity: int) -> Mapping[Action, tuple[int, int]]:
+    """:func:`move_deltas` as a read-only ``action -> (dx, dy)`` mapping."""
+    return MappingProxyType(dict(move_deltas(connectivity)))
 
 
 def action_costs(connectivity: int, eps_r: float) -> npt.NDArray[np.float64]:

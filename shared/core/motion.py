@@ -28,7 +28,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from shared.core.actions import Action, move_deltas
+from shared.core.actions import Action, move_delta_map, move_deltas
 from shared.core.layout import N_HEADINGS, Layout
 from shared.core.params import TrackingParams
 
@@ -252,7 +252,7 @@ def _steps_for_change(
     moves = walk_actions(layout, st.cell, cell, max_len, connectivity)
     if moves is None:
         return None
-    deltas = dict(move_deltas(connectivity))
+    deltas = move_delta_map(connectivity)
     steps: list[Step] = []
     cur_cell, cur_k = st.cell, st.heading
     for action in turn_actions(st.heading, k) + moves:

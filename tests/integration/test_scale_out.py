@@ -131,6 +131,16 @@ def split_workers(prefix: str, a: str, b: str, n: int) -> tuple[list[str], list[
     )
 
 
+def wait_for_owners(
+    bus: Bus, workers: list[str], pool: set[str], what: str
+) -> dict[str, list[str]]:
+    """Wait until each worker is tracked by exactly its rendezvous owner in ``pool``; returns
+    that ownership."""
+    expected = {w: [owner(w, pool)] for w in workers}
+    wait_until(what, lambda: tracked(bus.session) == expected)
+    return expected
+
+
 def assert_every_walk_equals_replay(
     bus: Bus, workers: list[str], want: list[dict[str, Any]]
 ) -> None:
@@ -194,8 +204,7 @@ def test_a_hung_tracker_loses_its_workers_within_3_s(bus: Bus) -> None:
     h2 = tracker(bus, "so-h2")
     try:
         publish_rows(bus.session, workers, range(0, 12))
-        expected_owners = {w: [owner(w, both)] for w in workers}
-        wait_until("both trackers", lambda: tracked(bus.session) == expected_owners)
+        wait_for_owners(bus, workers, both, "both trackers")
         time.sleep(0.3)
         h1.popen.send_signal(signal.SIGSTOP)
         stopped_at = time.monotonic()
@@ -219,12 +228,11 @@ def test_a_hung_tracker_that_comes_back_takes_its_workers_back_consistently(bus:
     both = {"so-b1", "so-b2"}
     first, second = split_workers("bw", "so-b1", "so-b2", 2)
     workers = first + second
-    expected_owners = {w: [owner(w, both)] for w in workers}
     b1 = tracker(bus, "so-b1")
     b2 = tracker(bus, "so-b2")
     try:
         publish_rows(bus.session, workers, range(0, 10))
-        wait_until("both trackers", lambda: tracked(bus.session) == expected_owners)
+        expected_owners = wait_for_owners(bus, workers, both, "both trackers")
         b1.popen.send_signal(signal.SIGSTOP)
         publish_rows(bus.session, workers, range(10, 20), pause_s=0.3)  # 3 s: b2 takes over
         assert tracked(bus.session) == {w: ["so-b2"] for w in workers}
@@ -249,8 +257,7 @@ def test_a_tracker_that_stops_cleanly_hands_its_workers_over(bus: Bus) -> None:
     c2 = tracker(bus, "so-c2")
     try:
         publish_rows(bus.session, workers, range(0, 15))
-        expected_owners = {w: [owner(w, both)] for w in workers}
-        wait_until("both trackers", lambda: tracked(bus.session) == expected_owners)
+        wait_for_owners(bus, workers, both, "both trackers")
         assert c2.stop() == 0, c2.log()  # SIGTERM: leaves the pool, publishes hand-overs
         publish_rows(bus.session, workers, range(15, len(ROWS)))
         assert_every_walk_equals_replay(bus, workers, want)

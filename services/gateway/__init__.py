@@ -1,0 +1,1 @@
+"""The gateway: REST, live events, metrics and a dashboard over the zenoh contract."""

@@ -1,0 +1,46 @@
+"""Composition root of ``aislesight gateway`` (= ``python -m services.gateway``): settings,
+logging, the app, uvicorn; SIGINT/SIGTERM stop it (open SSE streams are closed after
+``graceful_shutdown_s``)."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+import uvicorn
+
+from services.gateway.app import create_app
+from services.gateway.settings import load_settings
+from services.process import configure_logging
+
+log = logging.getLogger("aislesight.gateway")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the gateway until stopped; returns the exit status."""
+    settings = load_settings(argv)
+    configure_logging()
+    app = create_app(settings)
+    config = uvicorn.Config(
+        app,
+        host=settings.http_host,
+        port=settings.http_port,
+        log_config=None,
+        access_log=False,
+        timeout_graceful_shutdown=max(1, round(settings.graceful_shutdown_s)),
+        lifespan="on",
+    )
+    server = uvicorn.Server(config)
+    ingest = app.state.ctx.ingest
+
+    def watch_parent() -> None:  # the ingest thread sets its stop when the parent is gone
+        ingest.stop.wait()
+        if ingest.parent_gone:
+            server.should_exit = True
+
+    import threading
+
+    threading.Thread(target=watch_parent, name="parent-watch", daemon=True).start()
+    log.info("dashboard on http://%s:%d/", settings.http_host, settings.http_port)
+    server.run()
+    return 0 if server.started else 1

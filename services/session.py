@@ -24,9 +24,13 @@ threads (four per lease), not by Python code, so a busy tracker keeps its lease;
 services keep zenoh's default."""
 
 
-def client_config(connect: Sequence[str], lease_ms: int | None = None) -> zenoh.Config:
+def client_config(
+    connect: Sequence[str], lease_ms: int | None = None, timestamping: bool = False
+) -> zenoh.Config:
     """A client session's config: explicit endpoints, multicast scouting off, wait for the router
-    at most one second; ``lease_ms`` replaces zenoh's default lease (10 s)."""
+    at most one second; ``lease_ms`` replaces zenoh's default lease (10 s); ``timestamping``
+    makes the session stamp what it publishes (``sample.timestamp``: an HLC time of the
+    publishing host, so that consumers can tell an estimate's age)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("client"))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
@@ -34,18 +38,23 @@ def client_config(connect: Sequence[str], lease_ms: int | None = None) -> zenoh.
     conf.insert_json5("connect/timeout_ms", "1000")
     if lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    if timestamping:
+        conf.insert_json5("timestamping/enabled", "true")
     return conf
 
 
 def open_session(
-    connect: Sequence[str], stop: threading.Event, lease_ms: int | None = None
+    connect: Sequence[str],
+    stop: threading.Event,
+    lease_ms: int | None = None,
+    timestamping: bool = False,
 ) -> zenoh.Session | None:
     """A client session, retried every second until a router answers; ``None`` if ``stop`` is
     set first (so a signal during start-up is honoured)."""
     logged = False
     while not stop.is_set():
         try:
-            return zenoh.open(client_config(connect, lease_ms))
+            return zenoh.open(client_config(connect, lease_ms, timestamping))
         except zenoh.ZError as exc:
             if not logged:
                 logging.getLogger("aislesight").info("waiting for a router: %s", exc)

@@ -17,6 +17,16 @@ site of a multi-site deployment (:func:`root_for`). Under the root::
     services/{service}/{instance}     liveliness token of a running service
     trackers/{pool}/{instance}        liveliness token: a tracker sharing the workers of a pool
     services/{service}/{instance}/stats  ServiceStats, counters published now and then
+    rejected                          Rejection of a request with no valid worker id (site-wide)
+    pinned/{layout_id}/...            what trackers pinned to a layout publish: the same
+                                      workers/{worker_id}/{intent,rejected,expired,handover,
+                                      tracked/{instance}} and rejected keys, under this prefix,
+                                      plus pinned/{layout_id}/trackers/{instance} tokens
+
+Everything a pool of trackers publishes lives in its namespace: the root for the trackers of the
+active layout, ``pinned/{layout_id}`` under the root for trackers pinned to a layout (the
+``layout_id`` parameter of the worker methods below), so that one key carries one ``seq``
+stream. Poses (``workers/{worker_id}/pose``) and ``alive`` tokens are the same for everyone.
 
 Ids (worker, layout, service, instance, site) are single key chunks: letters, digits and
 ``. _ - : @ + = ~`` (no ``/``, no wildcards), at most 128 characters; ``active`` is not a
@@ -35,6 +45,7 @@ from dataclasses import dataclass
 
 DEFAULT_ROOT = "aislesight"
 ACTIVE = "active"
+PINNED = "pinned"
 _ID = re.compile(r"[A-Za-z0-9_.:@+=~-]{1,128}")
 
 
@@ -50,6 +61,23 @@ def check_id(value: str, what: str = "id") -> str:
             f"{what} {value!r} is not a valid key chunk (1-128 of A-Z a-z 0-9 _ . : @ + = ~ -)"
         )
     return value
+
+
+def check_layout_id(value: str) -> str:
+    """Return ``value`` if it is a valid layout id (a valid id other than ``active``)."""
+    if value == ACTIVE:
+        raise ValueError(f"{ACTIVE!r} is reserved and cannot be a layout id")
+    return check_id(value, "layout id")
+
+
+def pool_name(layout_id: str | None) -> str:
+    """The default pool of a tracker: ``active`` when it follows the active layout,
+    ``layout-{layout_id}`` when it is pinned to one.
+
+    >>> pool_name(None), pool_name("aisle-7")
+    ('active', 'layout-aisle-7')
+    """
+    return ACTIVE if layout_id is None else f"layout-{check_layout_id(layout_id)}"
 
 
 def root_for(site: str | None = None, base: str = DEFAULT_ROOT) -> str:
@@ -82,55 +110,64 @@ class KeySpace:
         return "/".join((self.root, *chunks))
 
     # workers -----------------------------------------------------------------------------
+    def _ns(self, layout_id: str | None) -> tuple[str, ...]:
+        """The chunks of a pool's namespace under the root (none for the active layout's)."""
+        return () if layout_id is None else (PINNED, check_layout_id(layout_id))
+
+    def _w(self, worker_id: str, kind: str, layout_id: str | None = None) -> str:
+        return self._k(*self._ns(layout_id), "workers", check_id(worker_id, "worker id"), kind)
+
+    def _all(self, kind: str, layout_id: str | None = None) -> str:
+        return self._k(*self._ns(layout_id), "workers", "*", kind)
+
     def worker_pose(self, worker_id: str) -> str:
-        """Where a worker's pose samples are published."""
-        return self._k("workers", check_id(worker_id, "worker id"), "pose")
+        """Where a worker's pose samples are published (the same for every pool)."""
+        return self._w(worker_id, "pose")
 
-    def worker_intent(self, worker_id: str) -> str:
-        """Where a worker's intent estimates are published."""
-        return self._k("workers", check_id(worker_id, "worker id"), "intent")
+    def worker_intent(self, worker_id: str, layout_id: str | None = None) -> str:
+        """Where a worker's intent estimates are published (by the trackers of the active
+        layout, or by those pinned to ``layout_id``)."""
+        return self._w(worker_id, "intent", layout_id)
 
-    def worker_rejected(self, worker_id: str) -> str:
+    def worker_rejected(self, worker_id: str, layout_id: str | None = None) -> str:
         """Where rejections of a worker's inputs are published."""
-        return self._k("workers", check_id(worker_id, "worker id"), "rejected")
+        return self._w(worker_id, "rejected", layout_id)
 
-    def worker_expired(self, worker_id: str) -> str:
+    def worker_expired(self, worker_id: str, layout_id: str | None = None) -> str:
         """Where the end of a worker's tracking is reported."""
-        return self._k("workers", check_id(worker_id, "worker id"), "expired")
+        return self._w(worker_id, "expired", layout_id)
 
-    def worker_handover(self, worker_id: str) -> str:
+    def worker_handover(self, worker_id: str, layout_id: str | None = None) -> str:
         """Where a tracker letting a worker go publishes its state."""
-        return self._k("workers", check_id(worker_id, "worker id"), "handover")
+        return self._w(worker_id, "handover", layout_id)
 
-    def all_handovers(self) -> str:
+    def all_handovers(self, layout_id: str | None = None) -> str:
         """Every worker's hand-over messages (a wildcard expression)."""
-        return self._k("workers", "*", "handover")
+        return self._all("handover", layout_id)
 
     def worker_alive(self, worker_id: str) -> str:
         """Liveliness token a worker's pose source may declare (its loss ends the track)."""
-        return self._k("workers", check_id(worker_id, "worker id"), "alive")
+        return self._w(worker_id, "alive")
 
-    def worker_tracked(self, worker_id: str, instance: str) -> str:
+    def worker_tracked(self, worker_id: str, instance: str, layout_id: str | None = None) -> str:
         """Liveliness token of the tracker instance that tracks the worker."""
-        return self._k(
-            "workers", check_id(worker_id, "worker id"), "tracked", check_id(instance, "instance")
-        )
+        return self._w(worker_id, "tracked", layout_id) + "/" + check_id(instance, "instance")
 
     def all_alive(self) -> str:
         """Every worker's ``alive`` token (a wildcard expression)."""
-        return self._k("workers", "*", "alive")
+        return self._all("alive")
 
-    def all_tracked(self) -> str:
-        """Every ``tracked`` token (a wildcard expression)."""
-        return self._k("workers", "*", "tracked", "*")
+    def all_tracked(self, layout_id: str | None = None) -> str:
+        """Every ``tracked`` token of a namespace (a wildcard expression)."""
+        return self._all("tracked", layout_id) + "/*"
 
-    def all_expired(self) -> str:
+    def all_expired(self, layout_id: str | None = None) -> str:
         """Every worker's expiry reports (a wildcard expression)."""
-        return self._k("workers", "*", "expired")
+        return self._all("expired", layout_id)
 
-    def tracked_of(self, key: str) -> tuple[str, str] | None:
-        """``(worker_id, instance)`` of a ``tracked`` token key, or ``None``."""
-        head = f"{self.root}/workers/"
+    def tracked_of(self, key: str, layout_id: str | None = None) -> tuple[str, str] | None:
+        """``(worker_id, instance)`` of a ``tracked`` token key of a namespace, or ``None``."""
+        head = self._k(*self._ns(layout_id), "workers") + "/"
         if not key.startswith(head):
             return None
         parts = key[len(head) :].split("/")
@@ -140,26 +177,50 @@ class KeySpace:
 
     def all_poses(self) -> str:
         """Every worker's poses (a wildcard expression)."""
-        return self._k("workers", "*", "pose")
+        return self._all("pose")
 
-    def all_intents(self) -> str:
-        """Every worker's intent estimates (a wildcard expression)."""
-        return self._k("workers", "*", "intent")
+    def all_intents(self, layout_id: str | None = None) -> str:
+        """Every worker's intent estimates of a namespace (a wildcard expression)."""
+        return self._all("intent", layout_id)
 
-    def all_rejected(self) -> str:
-        """Every worker's rejections (a wildcard expression)."""
-        return self._k("workers", "*", "rejected")
+    def all_rejected(self, layout_id: str | None = None) -> str:
+        """Every worker's rejections of a namespace (a wildcard expression)."""
+        return self._all("rejected", layout_id)
 
-    def worker_of(self, key: str, kind: str) -> str | None:
-        """The worker id in ``root/workers/{id}/{kind}``, or ``None`` if ``key`` is not one."""
-        return self._single_chunk(key, "workers/", f"/{kind}")
+    def worker_of(self, key: str, kind: str, layout_id: str | None = None) -> str | None:
+        """The worker id in ``root/[pinned/{layout_id}/]workers/{id}/{kind}``, or ``None`` if
+        ``key`` is not one."""
+        ns = "".join(f"{c}/" for c in self._ns(layout_id))
+        return self._single_chunk(key, f"{ns}workers/", f"/{kind}")
+
+    def rejected(self, layout_id: str | None = None) -> str:
+        """Rejections that name no valid worker: poses on a key whose worker id is invalid
+        (trackers of the namespace), and every refused request to the policy cache."""
+        return self._k(*self._ns(layout_id), "rejected")
+
+    def pinned_tracker(self, layout_id: str, instance: str) -> str:
+        """Liveliness token of a tracker pinned to ``layout_id`` (whatever its pool): the
+        trackers of the active layout leave poses for that layout to it."""
+        return self._k(*self._ns(layout_id), "trackers", check_id(instance, "instance"))
+
+    def all_pinned_trackers(self) -> str:
+        """Every pinned tracker's token (a wildcard expression)."""
+        return self._k(PINNED, "*", "trackers", "*")
+
+    def pinned_tracker_of(self, key: str) -> tuple[str, str] | None:
+        """``(layout_id, instance)`` of a ``pinned/{layout_id}/trackers/{instance}`` key."""
+        head = f"{self.root}/{PINNED}/"
+        if not key.startswith(head):
+            return None
+        parts = key[len(head) :].split("/")
+        if len(parts) != 3 or parts[1] != "trackers" or not all(map(valid_id, parts[::2])):
+            return None
+        return parts[0], parts[2]
 
     # layouts -----------------------------------------------------------------------------
     def layout(self, layout_id: str) -> str:
         """A layout document (put to register, get to read)."""
-        if layout_id == ACTIVE:
-            raise ValueError(f"{ACTIVE!r} is reserved and cannot be a layout id")
-        return self._k("layouts", check_id(layout_id, "layout id"))
+        return self._k("layouts", check_layout_id(layout_id))
 
     def layouts_active(self) -> str:
         """The active layout id."""
@@ -168,6 +229,11 @@ class KeySpace:
     def all_layouts(self) -> str:
         """Every layout key, ``layouts/active`` included (a wildcard expression)."""
         return self._k("layouts", "*")
+
+    def layout_requests(self) -> str:
+        """Every key under ``layouts`` at any depth (the policy cache answers puts on keys that
+        are not ``layouts/{layout_id}`` with a ``bad_key`` rejection)."""
+        return self._k("layouts", "**")
 
     def layout_of(self, key: str) -> str | None:
         """The layout id in ``root/layouts/{id}`` (``"active"`` for the active-layout key)."""

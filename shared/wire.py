@@ -12,7 +12,15 @@ import math
 from typing import Any, Literal, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictFloat,
+    StrictInt,
+    StrictStr,
+    ValidationError,
+)
 
 from shared.core.intent import Belief, Estimate, IntentModel, Track
 from shared.core.motion import MotionState, Pose
@@ -42,16 +50,22 @@ class PoseSample(BaseModel):
     """One pose of one worker, in the layout's metric frame.
 
     ``heading_rad`` is counter-clockwise from +x; ``None`` means "take it from the motion".
-    ``layout_id``, when given, must be the active layout.
+    ``layout_id``, when given, must be the active layout (or a layout a pinned tracker serves).
+
+    Decoded strictly (:func:`decode`, :func:`decode_pose`): ``schema_version`` must be on the
+    wire (an integer >= 1; a newer version is accepted, since fields are only ever added),
+    numbers must be JSON numbers (``true`` or ``"1.5"`` are refused; an integer is fine for a
+    float field), ``layout_id`` a string. In Python, ``schema_version`` defaults to the
+    current version.
     """
 
     model_config = _CONFIG
-    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
-    t_s: float
-    x_m: float
-    y_m: float
-    heading_rad: float | None = None
-    layout_id: str | None = None
+    schema_version: StrictInt = Field(default=SCHEMA_VERSION, ge=1)
+    t_s: StrictFloat
+    x_m: StrictFloat
+    y_m: StrictFloat
+    heading_rad: StrictFloat | None = None
+    layout_id: StrictStr | None = None
 
     def to_pose(self) -> Pose:
         """The core's pose record."""
@@ -112,11 +126,13 @@ class IntentEstimate(BaseModel):
 
 
 class Rejection(BaseModel):
-    """An input that was not used, and why (``code`` is machine-readable)."""
+    """An input that was not used, and why (``code`` is machine-readable; ``key`` is the key
+    the input arrived on). ``worker_id`` is ``None`` when that key names no valid worker (a
+    pose on a bad key, a refused request to the policy cache)."""
 
     model_config = _CONFIG
     schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
-    worker_id: str
+    worker_id: str | None
     t_s: float | None = None
     code: str
     message: str
@@ -156,11 +172,16 @@ class WorkerExpired(BaseModel):
 
 
 class ActiveLayout(BaseModel):
-    """The active layout id (payload of ``layouts/active``)."""
+    """The active layout id (payload of ``layouts/active``).
+
+    ``instance`` is set on the policy cache's announcements (its instance id) and absent (or
+    ``None``) on requests: followers act on announcements only.
+    """
 
     model_config = _CONFIG
     schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     layout_id: str
+    instance: str | None = None
 
 
 class PolicyStatus(BaseModel):
@@ -191,14 +212,32 @@ class ErrorReply(BaseModel):
     message: str
 
 
+class LatencyHistogram(BaseModel):
+    """A latency distribution, cumulative since the process started.
+
+    ``buckets_s``: upper bounds in seconds, ascending (no ``+Inf``); ``counts``: how many
+    observations fell in each bucket (not cumulative), ``len(buckets_s) + 1`` of them, the last
+    one counting the observations above the largest bound; an observation equal to a bound
+    counts in that bound's bucket. ``sum_s``, ``count``: their sum and number.
+    """
+
+    model_config = _CONFIG
+    buckets_s: list[float]
+    counts: list[int]
+    sum_s: float
+    count: int
+
+
 class ServiceStats(BaseModel):
-    """Counters of one service instance (drops and rejections included)."""
+    """Counters of one service instance (drops and rejections included), every one present
+    from the start (0 until it happens), and latency histograms by name."""
 
     model_config = _CONFIG
     schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     service: str
     instance: str
     counters: dict[str, int]
+    histograms: dict[str, LatencyHistogram] = {}
 
 
 def encode(message: BaseModel) -> bytes:
@@ -206,12 +245,41 @@ def encode(message: BaseModel) -> bytes:
     return message.model_dump_json().encode()
 
 
+_REQUIRED_ON_WIRE: dict[type[BaseModel], tuple[str, ...]] = {PoseSample: ("schema_version",)}
+"""Fields a model defaults in Python but requires on the wire."""
+
+
+def _check_required(message: M) -> M:
+    for name in _REQUIRED_ON_WIRE.get(type(message), ()):
+        if name not in message.model_fields_set:
+            raise WireError("invalid_payload", f"{type(message).__name__}: {name}: Field required")
+    return message
+
+
+def decode_pose(payload: bytes) -> PoseSample:
+    """A pose sample, parsed in one pass (the tracker's hot path); a bad payload goes through
+    :func:`decode` again so that the error names exactly what is wrong.
+
+    Raises:
+        WireError: as :func:`decode`.
+    """
+    try:
+        pose = PoseSample.model_validate_json(payload)
+    except ValueError:
+        return decode(PoseSample, payload)
+    if "schema_version" not in pose.model_fields_set:
+        raise WireError("invalid_payload", "PoseSample: schema_version: Field required")
+    return pose
+
+
 def decode(model: type[M], payload: bytes | str) -> M:
     """Parse a wire model from JSON.
 
     Raises:
         WireError: ``malformed_json`` (not JSON or not an object), ``invalid_value`` (a
-            non-finite number) or ``invalid_payload`` (missing or mistyped fields).
+            non-finite number) or ``invalid_payload`` (missing or mistyped fields, including
+            a field the model requires on the wire only, such as a pose's
+            ``schema_version``).
     """
     try:
         raw: Any = json.loads(payload)
@@ -222,7 +290,7 @@ def decode(model: type[M], payload: bytes | str) -> M:
             "malformed_json", f"payload must be a JSON object, got {type(raw).__name__}"
         )
     try:
-        return model.model_validate(raw)
+        return _check_required(model.model_validate(raw))
     except ValidationError as exc:
         errors = exc.errors()
         code = (

@@ -1,12 +1,19 @@
 """The policy cache: layouts in, tables out.
 
-* ``put layouts/{id}`` (a layout document) registers or replaces a layout and queues its build;
-  ``put layouts/active`` (``ActiveLayout``) activates a registered one.
+* ``put layouts/{id}`` (a layout document) registers or replaces a layout and queues its build
+  (the key's id wins over the document's ``name``); every registration publishes the layout's
+  current ``policy/{id}/status``. ``put layouts/active`` (``ActiveLayout`` without
+  ``instance``) activates a registered one; every accepted activation is announced on
+  ``layouts/active`` with this instance's id in ``instance``.
+* Every refused request (a bad key, a delete, an invalid document, an undecodable or unknown
+  activation) is answered by a ``Rejection`` on ``rejected`` naming the request's key; a
+  refused document of a layout with no registered document also sets its status ``failed``.
 * Builds run on a separate thread (``build_policy_fast`` through ``PolicyCache``: stored on
   disk, served from disk after a restart) and publish ``policy/{id}/status``.
 * ``get policy/{id}`` answers the policy file's bytes, or an error reply (``ErrorReply``:
   ``building``, ``failed``, ``unknown_layout``, ``bad_key``); ``get layouts/{id}`` the
-  document, ``get layouts/active`` the active id, ``get policy/{id}/status`` the last status.
+  document, ``get layouts/active`` the announcement, ``get policy/{id}/status`` the last
+  status.
 
 All zenoh input arrives through FIFO channels drained by the serving thread; nothing blocks in
 a zenoh callback, and one bad message is logged, counted and answered, never fatal.
@@ -37,6 +44,7 @@ from shared.wire import (
     ActiveLayout,
     ErrorReply,
     PolicyStatus,
+    Rejection,
     ServiceStats,
     WireError,
     decode,
@@ -48,6 +56,33 @@ SERVICE = "policy-cache"
 JSON = "application/json"
 IDLE_WAIT_S = 0.005
 PARENT_CHECK_S = 0.5
+REJECTION_CODES = (
+    "bad_key",
+    "not_a_put",
+    "invalid_layout",
+    "malformed_json",
+    "invalid_payload",
+    "invalid_value",
+    "unknown_layout",
+    "not_a_request",
+)
+"""Codes of the requests the policy cache refuses (``Rejection.code`` on ``rejected``)."""
+ERROR_CODES = ("building", "failed", "unknown_layout", "bad_key")
+"""Codes of its error replies (``ErrorReply.code``)."""
+COUNTERS = (
+    "layouts_registered",
+    "layouts_unchanged",
+    "activations",
+    "builds_done",
+    "loaded_from_disk",
+    "builds_failed",
+    "queries",
+    "policies_served",
+    "internal_errors",
+    *(f"rejected_{code}" for code in REJECTION_CODES),
+    *(f"error_replies_{code}" for code in ERROR_CODES),
+)
+"""Every counter, published from the start (0 until it happens)."""
 
 
 class PolicyCacheService:
@@ -59,7 +94,9 @@ class PolicyCacheService:
         self.keys = settings.keys
         self.registry = Registry(settings.cache_dir)
         self.cache = PolicyCache(settings.cache_dir)
-        self.counters: Counter[str] = Counter()
+        self.counters: Counter[str] = Counter(dict.fromkeys(COUNTERS, 0))
+        # ids with no registered document whose last put was refused: id -> why
+        self.refused: dict[str, str] = {}
         self._status: dict[str, PolicyStatus] = {}
         self._status_lock = threading.Lock()
         self._builds: queue.Queue[str] = queue.Queue()
@@ -82,31 +119,45 @@ class PolicyCacheService:
 
     # --- registration -------------------------------------------------------------------
     def register(self, reg: Registered) -> None:
-        """Register a layout and queue its build when needed."""
+        """Register a layout, queue its build when needed, and publish its status: building,
+        or the current one when the tables of this document are already there."""
+        self.refused.pop(reg.layout_id, None)
         if self.registry.register(reg):
             self.publish_status(
-                PolicyStatus(layout_id=reg.layout_id, state="building", key=reg.key)
+                PolicyStatus(layout_id=reg.layout_id, state="building", phase="queued", key=reg.key)
             )
             self._builds.put(reg.layout_id)
+        else:
+            self.counters["layouts_unchanged"] += 1
+            ready = self.registry.ready(reg.layout_id)
+            assert ready is not None  # register() is False only when they are
+            self.publish_status(ready_status(reg.layout_id, ready))
         self.counters["layouts_registered"] += 1
         log.info("registered layout %s (key %s)", reg.layout_id, reg.key)
 
     def activate(self, layout_id: str) -> None:
-        """Make a registered layout active and announce it on ``layouts/active``."""
-        if self.registry.active == layout_id:
-            return
-        self.registry.set_active(layout_id)
-        self.session.put(
-            self.keys.layouts_active(), encode(ActiveLayout(layout_id=layout_id)), encoding=JSON
-        )
-        log.info("active layout is now %s", layout_id)
+        """Make a registered layout active and announce it on ``layouts/active`` (also when it
+        already was: the announcement answers the request)."""
+        if self.registry.active != layout_id:
+            self.registry.set_active(layout_id)
+            log.info("active layout is now %s", layout_id)
+        self.counters["activations"] += 1
+        self.session.put(self.keys.layouts_active(), encode(self.announcement()), encoding=JSON)
+
+    def announcement(self) -> ActiveLayout:
+        """The active layout as this instance announces it."""
+        assert self.registry.active is not None
+        return ActiveLayout(layout_id=self.registry.active, instance=self.settings.instance)
 
     def on_layout_sample(self, sample: zenoh.Sample) -> None:
-        """A put on ``layouts/*``: a registration or an activation."""
+        """A sample under ``layouts/``: a registration, an activation, or a refused request."""
         key = str(sample.key_expr)
         layout_id = self.keys.layout_of(key)
-        if sample.kind != zenoh.SampleKind.PUT or layout_id is None:
-            self._reject(key, "ignored", "not a put on layouts/{layout_id}")
+        if layout_id is None:
+            self._reject(key, "bad_key", "not layouts/{layout_id} with a valid layout id")
+            return
+        if sample.kind != zenoh.SampleKind.PUT:
+            self._reject(key, "not_a_put", "a delete is not a request (layouts stay registered)")
             return
         payload = sample.payload.to_bytes()
         if layout_id == ACTIVE:
@@ -116,28 +167,40 @@ class PolicyCacheService:
             reg = parse_registration(layout_id, payload.decode("utf-8"))
         except (LayoutFileError, ValueError) as exc:
             self._reject(key, "invalid_layout", str(exc))
-            self.publish_status(PolicyStatus(layout_id=layout_id, state="failed", message=str(exc)))
+            if self.registry.get(layout_id) is None:  # else the registered document stays
+                self.refused[layout_id] = str(exc)
+                self.publish_status(
+                    PolicyStatus(layout_id=layout_id, state="failed", message=str(exc))
+                )
             return
         self.register(reg)
 
     def _on_activation(self, key: str, payload: bytes) -> None:
         try:
-            wanted = decode(ActiveLayout, payload).layout_id
+            wanted = decode(ActiveLayout, payload)
         except WireError as exc:
             self._reject(key, exc.code, exc.message)
             return
-        if self.registry.get(wanted) is None:
-            self._reject(key, "unknown_layout", f"layout {wanted!r} is not registered")
-            if self.registry.active is not None:  # tell followers what is still active
-                self.session.put(
-                    key, encode(ActiveLayout(layout_id=self.registry.active)), encoding=JSON
+        if wanted.instance is not None:
+            if wanted.instance != self.settings.instance:
+                self._reject(
+                    key,
+                    "not_a_request",
+                    f"an announcement of instance {wanted.instance!r}, not a request "
+                    "(requests have no instance)",
                 )
             return
-        self.activate(wanted)
+        if self.registry.get(wanted.layout_id) is None:
+            self._reject(key, "unknown_layout", f"layout {wanted.layout_id!r} is not registered")
+            return
+        self.activate(wanted.layout_id)
 
     def _reject(self, key: str, code: str, message: str) -> None:
+        """Count, log and answer a refused request with a ``Rejection`` on ``rejected``."""
         self.counters[f"rejected_{code}"] += 1
         log.warning("rejected %s: %s: %s", key, code, message)
+        body = Rejection(worker_id=None, t_s=None, code=code, message=message, key=key)
+        self.session.put(self.keys.rejected(), encode(body), encoding=JSON)
 
     # --- queries ------------------------------------------------------------------------
     def on_query(self, query: zenoh.Query) -> None:
@@ -169,14 +232,18 @@ class PolicyCacheService:
             if self.registry.active is None:
                 self._error(query, "unknown_layout", "no layout is active")
             else:
-                body = encode(ActiveLayout(layout_id=self.registry.active))
-                query.reply(key, body, encoding=JSON)
+                query.reply(key, encode(self.announcement()), encoding=JSON)
             return
         reg = self.registry.get(layout_id)
-        if reg is None:
-            self._error(query, "unknown_layout", f"layout {layout_id!r} is not registered")
-        else:
+        if reg is not None:
             query.reply(key, reg.text.encode(), encoding=JSON)
+        elif layout_id in self.refused:
+            self._error(query, "failed", self._refused_message(layout_id))
+        else:
+            self._error(query, "unknown_layout", f"layout {layout_id!r} is not registered")
+
+    def _refused_message(self, layout_id: str) -> str:
+        return f"layout {layout_id!r} has no valid document: {self.refused[layout_id]}"
 
     def _answer_policy(self, query: zenoh.Query, key: str, layout_id: str) -> None:
         ready = self.registry.ready(layout_id)
@@ -185,7 +252,10 @@ class PolicyCacheService:
             self.counters["policies_served"] += 1
             return
         if self.registry.get(layout_id) is None:
-            self._error(query, "unknown_layout", f"layout {layout_id!r} is not registered")
+            if layout_id in self.refused:
+                self._error(query, "failed", self._refused_message(layout_id))
+            else:
+                self._error(query, "unknown_layout", f"layout {layout_id!r} is not registered")
             return
         failed = self.registry.failure(layout_id)
         if failed is not None:
@@ -257,16 +327,7 @@ class PolicyCacheService:
             seconds,
         )
         self.publish_status(
-            PolicyStatus(
-                layout_id=reg.layout_id,
-                state="ready",
-                phase="done",
-                progress=1.0,
-                key=result.key,
-                cached=result.cached,
-                nbytes=len(data),
-                build_s=seconds,
-            )
+            ready_status(reg.layout_id, Ready(result.key, data, result.cached, seconds))
         )
 
     # --- start-up and loop --------------------------------------------------------------
@@ -275,7 +336,9 @@ class PolicyCacheService:
         for layout_id in self.registry.load_from_disk():
             reg = self.registry.get(layout_id)
             assert reg is not None
-            self.publish_status(PolicyStatus(layout_id=layout_id, state="building", key=reg.key))
+            self.publish_status(
+                PolicyStatus(layout_id=layout_id, state="building", phase="queued", key=reg.key)
+            )
             self._builds.put(layout_id)
         saved_active = self.registry.active
         self.registry.active = None
@@ -292,7 +355,12 @@ class PolicyCacheService:
     def run(self, stop: threading.Event) -> None:
         """Serve until ``stop`` is set."""
         keys, s = self.keys, self.session
-        layouts_sub = s.declare_subscriber(keys.all_layouts(), zenoh.handlers.FifoChannel(256))
+        # every key under layouts/ (a bad one is answered), never this session's own puts
+        layouts_sub = s.declare_subscriber(
+            keys.layout_requests(),
+            zenoh.handlers.FifoChannel(256),
+            allowed_origin=zenoh.Locality.REMOTE,
+        )
         q_layouts = s.declare_queryable(keys.all_layouts(), zenoh.handlers.FifoChannel(256))
         q_policy = s.declare_queryable(keys.all_policies(), zenoh.handlers.FifoChannel(256))
         q_status = s.declare_queryable(keys.all_policy_status(), zenoh.handlers.FifoChannel(256))
@@ -339,6 +407,20 @@ class PolicyCacheService:
             for entity in (layouts_sub, q_layouts, q_policy, q_status):
                 entity.undeclare()  # type: ignore[no-untyped-call]
             log.info("stopped; counters %s", dict(self.counters))
+
+
+def ready_status(layout_id: str, ready: Ready) -> PolicyStatus:
+    """The status of a layout whose tables are ``ready``."""
+    return PolicyStatus(
+        layout_id=layout_id,
+        state="ready",
+        phase="done",
+        progress=1.0,
+        key=ready.key,
+        cached=ready.cached,
+        nbytes=len(ready.data),
+        build_s=ready.build_s,
+    )
 
 
 def parse_layout_name(text: str, source: str) -> str:

@@ -103,13 +103,14 @@ class Registry:
         return ids
 
     def register(self, reg: Registered) -> bool:
-        """Add or replace a layout (and save it); True when its tables must be (re)built."""
+        """Add or replace a layout (and save it); True when its tables must be (re)built:
+        the tables of this document are not there (a failed build is tried again)."""
         _write_atomic(self.folder / f"{reg.layout_id}.json", reg.text.encode())
         with self._lock:
-            old = self._layouts.get(reg.layout_id)
             self._layouts[reg.layout_id] = reg
             self._failed.pop(reg.layout_id, None)
-            return old is None or old.key != reg.key or reg.layout_id not in self._ready
+            ready = self._ready.get(reg.layout_id)
+            return ready is None or ready.key != reg.key
 
     def set_active(self, layout_id: str) -> None:
         """Make ``layout_id`` (registered) the active layout, and save that."""

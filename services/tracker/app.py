@@ -40,6 +40,7 @@ from services.tracker.fetcher import ActiveFound, Fetched, Fetcher
 from services.tracker.handover import WorkerBuffer, newest_state, pending_poses, resume_track
 from services.tracker.membership import Membership
 from services.tracker.settings import Settings, load_settings
+from services.tracker.stats import COUNTERS, POSE_TO_ESTIMATE_BUCKETS_S, Histogram
 from shared.core.carry import carry_track
 from shared.core.intent import IntentModel, Track, apply_step, new_track
 from shared.core.motion import ingest_pose
@@ -53,12 +54,15 @@ from shared.wire import (
     WireError,
     WorkerExpired,
     decode,
+    decode_pose,
     encode,
     intent_estimate,
     track_state,
 )
 
 log = logging.getLogger("aislesight.tracker")
+Held = tuple[str, str, PoseSample, bytes, float]
+"""A pose held while no tables are available: worker, key, pose, payload, receive time."""
 SERVICE = "tracker"
 JSON = "application/json"
 IDLE_WAIT_MIN_S = 0.0002
@@ -90,7 +94,11 @@ class TrackerService:
         self.settings = settings
         self.keys = settings.keys
         self.fetcher = Fetcher(session, settings.keys, settings.fetch_timeout_s)
-        self.counters: Counter[str] = Counter()
+        # the namespace this tracker publishes in: None for the active layout's pool,
+        # the layout id for a pinned pool (keys under pinned/{layout_id}/)
+        self.ns = settings.layout_id
+        self.counters: Counter[str] = Counter(dict.fromkeys(COUNTERS, 0))
+        self.latency = Histogram(POSE_TO_ESTIMATE_BUCKETS_S)
         self.active: str | None = None
         self.model: IntentModel | None = None
         self.model_key: str | None = None
@@ -109,8 +117,9 @@ class TrackerService:
         self.acquiring: dict[str, float] = {}
         self.resumed: set[str] = set()  # resumed since the last tables arrived
         self.pools: dict[str, set[str]] = {}  # live tracker instances of every pool
+        self.pinned: dict[str, set[str]] = {}  # live pinned tracker instances of every layout
         self.prefill_due = False  # ask the live trackers again before the next take-over
-        self.held: deque[tuple[str, str, PoseSample, bytes]] = deque()
+        self.held: deque[Held] = deque()
         self._pose_workers: dict[str, str | None] = {}
         # what this tracker publishes carries its pool as a zenoh attachment, so that trackers
         # of other pools (pinned to other layouts) never take it for their own workers' state
@@ -132,33 +141,35 @@ class TrackerService:
             found = self._pose_workers[key] = self.keys.worker_of(key, "pose")
             return found
 
-    def on_pose(self, sample: zenoh.Sample) -> None:
-        """One sample on ``workers/*/pose``: track it, buffer it (another tracker's worker, or
-        one being taken over) or reject it."""
+    def on_pose(self, sample: zenoh.Sample, t0: float) -> None:
+        """One sample on ``workers/*/pose`` (taken off the channel at ``t0``, perf counter):
+        track it, buffer it (another tracker's worker, or one being taken over) or reject it."""
         key = str(sample.key_expr)
         self.counters["poses_received"] += 1
         worker = self.pose_worker(key)
         if worker is None:
-            self.counters["rejected_bad_key"] += 1
-            log.warning("ignored a sample on %s: not workers/{worker_id}/pose", key)
+            # one tracker of the pool answers: the one rendezvous hashing gives the key to
+            if self.membership.owns(key):
+                self.reject(None, None, "bad_key", "not workers/{worker_id}/pose", key)
+            else:
+                self.counters["rejected_bad_key"] += 1
             return
         if sample.kind != zenoh.SampleKind.PUT:
             if self.membership.owns(worker):
                 self.reject(worker, None, "not_a_put", "a delete is not a pose", key)
             return
         payload = sample.payload.to_bytes()
-        now = time.monotonic()
         if not self.membership.owns(worker) or worker in self.acquiring:
-            self.buffer_of(worker, now).poses.append((key, payload))
+            self.buffer_of(worker, time.monotonic()).poses.append((key, payload))
             return
-        if worker not in self.tracks and now < self.settled_at:
-            # the set of trackers just changed: the previous owner may still be letting go
-            self.acquiring[worker] = self.settled_at
-            self.buffer_of(worker, now).poses.append((key, payload))
-            return
-        self.handle(worker, key, payload)
-        if worker in self.tracks:  # a worker with no track yet has nothing to expire
-            self.last_seen[worker] = now
+        if worker not in self.tracks:
+            now = time.monotonic()
+            if now < self.settled_at:
+                # the set of trackers just changed: the previous owner may still be letting go
+                self.acquiring[worker] = self.settled_at
+                self.buffer_of(worker, now).poses.append((key, payload))
+                return
+        self.handle(worker, key, payload, t0)
 
     def buffer_of(self, worker: str, now: float) -> WorkerBuffer:
         """The buffer of a worker tracked elsewhere (created on first use)."""
@@ -168,7 +179,7 @@ class TrackerService:
         buf.last_seen = now
         return buf
 
-    def handle(self, worker: str, key: str, payload: bytes) -> None:
+    def handle(self, worker: str, key: str, payload: bytes, t0: float) -> None:
         """Decode one pose of a worker this tracker tracks, then track (or hold) or reject."""
         self.counters["poses_handled"] += 1
         try:
@@ -177,16 +188,19 @@ class TrackerService:
             self.reject(worker, None, exc.code, exc.message, key)
             return
         if self.model is None:
-            self.hold(worker, key, pose, payload)
+            self.hold(worker, key, pose, payload, t0)
         else:
-            self.track(worker, key, pose)
+            self.track(worker, key, pose, t0)
 
-    def hold(self, worker: str, key: str, pose: PoseSample, payload: bytes) -> None:
-        """Keep a pose until tables are available; drop (and reject) the oldest beyond the cap."""
-        self.held.append((worker, key, pose, payload))
+    def hold(self, worker: str, key: str, pose: PoseSample, payload: bytes, t0: float) -> None:
+        """Keep a pose until tables are available; drop (and reject) the oldest beyond the cap.
+        A held pose keeps its worker's track alive (it is judged once tables arrive)."""
+        self.held.append((worker, key, pose, payload, t0))
         self.counters["poses_held"] += 1
+        if worker in self.tracks:
+            self.last_seen[worker] = time.monotonic()
         while len(self.held) > self.settings.max_held:
-            w, k, p, _ = self.held.popleft()
+            w, k, p, _, _ = self.held.popleft()
             self.counters["dropped_backlog"] += 1
             self.reject(
                 w,
@@ -196,14 +210,18 @@ class TrackerService:
                 k,
             )
 
-    def track(self, worker: str, key: str, pose: PoseSample) -> None:
-        """Run one pose through the core and publish every step it reveals."""
+    def track(self, worker: str, key: str, pose: PoseSample, t0: float) -> None:
+        """Run one pose through the core and publish every step it reveals (``t0``: when the
+        loop took the pose off its channel, for the ``pose_to_estimate`` histogram).
+
+        A worker's track (and its ``tracked`` token) starts with its first accepted pose, or
+        with a take-over from a state another tracker published."""
         model = self.model
         assert model is not None and self.active is not None
         if pose.layout_id is not None and pose.layout_id != self.active:
-            if self.settings.layout_id is not None or self.pools.get(f"layout-{pose.layout_id}"):
+            if self.ns is not None or self.pinned.get(pose.layout_id):
                 # another pool's pose (a pinned tracker ignores all others; the active pool
-                # ignores those of a layout a pinned pool serves): theirs to judge
+                # ignores those of a layout a pinned tracker serves): theirs to judge
                 self.counters["poses_for_other_pools"] += 1
                 return
             self.reject(
@@ -215,8 +233,11 @@ class TrackerService:
             )
             return
         track = self.tracks.get(worker)
+        if track is None and (worker in self.others or worker in self.acquiring):
+            track = self.take_over(worker, t0)
+        fresh = track is None
         if track is None:
-            track = self.take_over(worker)
+            track = new_track(model)
         motion, steps, rejection = ingest_pose(
             model.layout, model.tracking, track.motion, pose.to_pose(), model.connectivity
         )
@@ -224,11 +245,15 @@ class TrackerService:
             self.reject(worker, pose.t_s, rejection.code, rejection.message, key)
             return
         self.counters["poses_accepted"] += 1
+        self.last_seen[worker] = time.monotonic()
+        if fresh:
+            self.tokens_due[worker] = None  # declared off the pose path (see declare_tokens)
         belief = track.belief
         if not steps:
             self.tracks[worker] = Track(motion=motion, belief=belief)
             return
-        out_key = self.keys.worker_intent(worker)
+        out_key = self.keys.worker_intent(worker, self.ns)
+        observe = self.latency.observe
         last = len(steps) - 1
         for i, step in enumerate(steps):
             belief, est = apply_step(model, belief, step)
@@ -245,21 +270,23 @@ class TrackerService:
             )
             body = encode(message)
             self.session.put(out_key, body, encoding=JSON, attachment=self.pool_tag)
+            observe(time.perf_counter() - t0)
             self.counters["intents_published"] += 1
             if i == last:
                 self.latest[worker] = body
         self.tracks[worker] = Track(motion=motion, belief=belief)
 
-    def take_over(self, worker: str) -> Track:
+    def take_over(self, worker: str, t0: float | None = None) -> Track | None:
         """Start tracking ``worker``: resume from the newest state kept for it (the hand-over
         of the tracker that let it go, or the last resumable estimate whoever tracked it
-        published), else a new track; then replay the kept poses that state has not seen.
-        Returns the track to continue with."""
+        published), if any; then replay the kept poses that state has not seen (without a
+        state, the first accepted one starts a new track). Returns the track to continue
+        with (``None``: no state and no accepted pose yet)."""
         model = self.model
         assert model is not None and self.active is not None
         buf = self.others.pop(worker, None)
         self.acquiring.pop(worker, None)
-        track, after_t_s = new_track(model), None
+        after_t_s = None
         found = newest_state(buf) if buf is not None else None
         if found is not None:
             try:
@@ -273,13 +300,14 @@ class TrackerService:
                 self.counters["workers_resumed"] += 1
                 self.counters[f"workers_resumed_from_{found.source}"] += 1
                 self.resumed.add(worker)
-        self.tracks[worker] = track
-        self.last_seen.setdefault(worker, time.monotonic())
-        self.tokens_due[worker] = None  # declared off the pose path (see declare_tokens)
+                self.tracks[worker] = track
+                self.last_seen[worker] = time.monotonic()
+                self.tokens_due[worker] = None  # declared off the pose path (declare_tokens)
+        start = time.perf_counter() if t0 is None else t0
         for key, payload in pending_poses(buf, after_t_s):
             self.counters["poses_replayed"] += 1
-            self.handle(worker, key, payload)
-        return self.tracks[worker]
+            self.handle(worker, key, payload, start)
+        return self.tracks.get(worker)
 
     def let_go(self, worker: str, now: float) -> tuple[Track, int, WorkerBuffer]:
         """Forget a tracked worker's track (its token too) and keep its last estimate in its
@@ -309,7 +337,7 @@ class TrackerService:
                 )
             )
             buf.handover = body
-            key = self.keys.worker_handover(worker)
+            key = self.keys.worker_handover(worker, self.ns)
             self.session.put(key, body, encoding=JSON, attachment=self.pool_tag)
         self.counters["workers_released"] += 1
 
@@ -330,7 +358,7 @@ class TrackerService:
         self.acquiring.pop(worker, None)
         self.others.pop(worker, None)
         self.drop_token(worker)
-        key = self.keys.worker_expired(worker)
+        key = self.keys.worker_expired(worker, self.ns)
         self.session.put(key, encode(body), encoding=JSON, attachment=self.pool_tag)
         self.counters[f"workers_expired_{reason}"] += 1
         log.info("expired %s (%s, idle %.1f s)", worker, reason, idle)
@@ -344,7 +372,7 @@ class TrackerService:
             worker = next(iter(self.tokens_due))
             del self.tokens_due[worker]
             self.tokens[worker] = self.presence.liveliness().declare_token(
-                self.keys.worker_tracked(worker, self.settings.instance)
+                self.keys.worker_tracked(worker, self.settings.instance, self.ns)
             )
             done += 1
         return done > 0
@@ -355,17 +383,25 @@ class TrackerService:
         if token is not None:
             token.undeclare()
 
-    def reject(self, worker: str, t_s: float | None, code: str, message: str, key: str) -> None:
-        """Count, log and publish a rejection; the worker's state is untouched."""
+    def reject(
+        self, worker: str | None, t_s: float | None, code: str, message: str, key: str
+    ) -> None:
+        """Count, log and publish a rejection (on ``workers/{worker}/rejected``, or on
+        ``rejected`` when the key names no valid worker); the worker's state is untouched."""
         self.counters[f"rejected_{code}"] += 1
         log.warning("rejected %s: %s: %s", key, code, message)
         body = Rejection(worker_id=worker, t_s=t_s, code=code, message=message, key=key)
-        self.session.put(self.keys.worker_rejected(worker), encode(body), encoding=JSON)
+        out = (
+            self.keys.rejected(self.ns)
+            if worker is None
+            else self.keys.worker_rejected(worker, self.ns)
+        )
+        self.session.put(out, encode(body), encoding=JSON)
 
     # --- other trackers -----------------------------------------------------------------
     def on_intent(self, sample: zenoh.Sample) -> None:
         """An estimate published by another tracker: keep it for a take-over."""
-        worker = self.keys.worker_of(str(sample.key_expr), "intent")
+        worker = self.keys.worker_of(str(sample.key_expr), "intent", self.ns)
         if worker is None or sample.kind != zenoh.SampleKind.PUT or not self.same_pool(sample):
             return
         payload = sample.payload.to_bytes()
@@ -391,7 +427,7 @@ class TrackerService:
 
     def on_handover(self, sample: zenoh.Sample) -> None:
         """Another tracker let a worker go: keep its state for the take-over."""
-        worker = self.keys.worker_of(str(sample.key_expr), "handover")
+        worker = self.keys.worker_of(str(sample.key_expr), "handover", self.ns)
         if worker is None or sample.kind != zenoh.SampleKind.PUT or not self.same_pool(sample):
             return
         payload = sample.payload.to_bytes()
@@ -401,7 +437,7 @@ class TrackerService:
 
     def on_expired(self, sample: zenoh.Sample) -> None:
         """Another tracker expired a worker: forget its estimates (a new track starts)."""
-        worker = self.keys.worker_of(str(sample.key_expr), "expired")
+        worker = self.keys.worker_of(str(sample.key_expr), "expired", self.ns)
         if worker is not None and worker not in self.tracks and self.same_pool(sample):
             self.others.pop(worker, None)
             self.acquiring.pop(worker, None)
@@ -436,13 +472,25 @@ class TrackerService:
         for worker in [w for w in self.acquiring if not m.owns(w)]:
             del self.acquiring[worker]
 
+    def on_pinned(self, sample: zenoh.Sample) -> None:
+        """A pinned tracker's token appeared or disappeared: the layouts pinned trackers serve."""
+        parsed = self.keys.pinned_tracker_of(str(sample.key_expr))
+        if parsed is None:
+            return
+        layout_id, instance = parsed
+        live = self.pinned.setdefault(layout_id, set())
+        if sample.kind == zenoh.SampleKind.PUT:
+            live.add(instance)
+        else:
+            live.discard(instance)
+
     def held_workers(self) -> set[str]:
-        return {w for w, _, _, _ in self.held}
+        return {item[0] for item in self.held}
 
     def unhold(self, worker: str) -> None:
         """Move a worker's held poses to its buffer (it now belongs to another tracker)."""
         self.last_seen.pop(worker, None)
-        keep: deque[tuple[str, str, PoseSample, bytes]] = deque()
+        keep: deque[Held] = deque()
         now = time.monotonic()
         for item in self.held:
             if item[0] == worker:
@@ -468,7 +516,7 @@ class TrackerService:
         here that the selector names."""
         wanted = query.key_expr
         for worker, body in list(self.latest.items()):
-            key = self.keys.worker_intent(worker)
+            key = self.keys.worker_intent(worker, self.ns)
             if wanted.intersects(zenoh.KeyExpr(key)):
                 query.reply(key, body, encoding=JSON, attachment=self.pool_tag)
         query.drop()  # type: ignore[no-untyped-call]
@@ -477,12 +525,12 @@ class TrackerService:
         """Ask the live trackers for the estimates of their workers (before joining them)."""
         n = 0
         replies = self.session.get(
-            self.keys.all_intents(), timeout=2.0, allowed_destination=zenoh.Locality.REMOTE
+            self.keys.all_intents(self.ns), timeout=2.0, allowed_destination=zenoh.Locality.REMOTE
         )
         for reply in replies:
             if reply.ok is None or not self.same_pool(reply.ok):
                 continue
-            worker = self.keys.worker_of(str(reply.ok.key_expr), "intent")
+            worker = self.keys.worker_of(str(reply.ok.key_expr), "intent", self.ns)
             if worker is not None:
                 self.buffer_of(worker, time.monotonic()).intents.append(reply.ok.payload.to_bytes())
                 n += 1
@@ -523,8 +571,9 @@ class TrackerService:
                 continue
             poses = list(buf.poses)
             buf.poses.clear()
+            start = time.perf_counter()
             for key, payload in poses:
-                self.safely(self.handle, worker, key, payload)
+                self.safely(self.handle, worker, key, payload, start)
 
     def sweep(self, now: float) -> None:
         """Take over workers whose hand-over time has come; expire idle workers and buffers."""
@@ -538,22 +587,26 @@ class TrackerService:
 
     # --- layouts ------------------------------------------------------------------------
     def on_active(self, sample: zenoh.Sample) -> None:
-        """A put on ``layouts/active``."""
+        """A put on ``layouts/active``: the policy cache's announcements (``instance`` set) are
+        followed; requests (no ``instance``) are the policy cache's to judge."""
         try:
-            found = decode(ActiveLayout, sample.payload.to_bytes()).layout_id
+            found = decode(ActiveLayout, sample.payload.to_bytes())
         except WireError as exc:
-            self.counters[f"rejected_active_{exc.code}"] += 1
+            self.counters["ignored_active"] += 1
             log.warning("ignored %s: %s", sample.key_expr, exc.message)
             return
+        if found.instance is None:
+            self.counters["active_requests_ignored"] += 1
+            return
         self.fetcher.want_active(False)
-        self.follow(found)
+        self.follow(found.layout_id)
 
     def on_status(self, sample: zenoh.Sample) -> None:
         """A put on ``policy/*/status``: refetch when the active layout's tables changed."""
         try:
             status = decode(PolicyStatus, sample.payload.to_bytes())
         except WireError as exc:
-            self.counters["rejected_status"] += 1
+            self.counters["ignored_status"] += 1
             log.warning("ignored %s: %s", sample.key_expr, exc.message)
             return
         fresh = status.state == "ready" and status.key != self.model_key
@@ -596,7 +649,7 @@ class TrackerService:
         )
         self.take_over_due(time.monotonic())
         while self.held and self.model is not None:
-            worker, key, pose, _ = self.held.popleft()
+            worker, key, pose, _, t0 = self.held.popleft()
             if worker not in self.tracks and worker in self.others:
                 self.safely(self.take_over, worker)  # resume first: its state may be newer
             seen = self.tracks.get(worker)
@@ -604,7 +657,7 @@ class TrackerService:
             if last is not None and pose.t_s <= last and worker in self.resumed:
                 self.counters["held_poses_already_seen"] += 1  # the resumed state includes it
                 continue
-            self.safely(self.track, worker, key, pose)
+            self.safely(self.track, worker, key, pose, t0)
         self.resumed.clear()
 
     # --- loop ---------------------------------------------------------------------------
@@ -625,34 +678,42 @@ class TrackerService:
         counters["acquiring_now"] = len(self.acquiring)
         counters["trackers_live"] = len(self.membership.members)
         counters["fetch_failures"] = self.fetcher.failures
-        stats = ServiceStats(service=SERVICE, instance=self.settings.instance, counters=counters)
+        stats = ServiceStats(
+            service=SERVICE,
+            instance=self.settings.instance,
+            counters=counters,
+            histograms={"pose_to_estimate": self.latency.wire()},
+        )
         self.session.put(
             self.keys.service_stats(SERVICE, self.settings.instance), encode(stats), encoding=JSON
         )
 
     def run(self, stop: threading.Event) -> None:
         """Serve until ``stop`` is set."""
-        keys, s = self.keys, self.session
+        keys, s, ns = self.keys, self.session, self.ns
         remote = zenoh.Locality.REMOTE
         poses = s.declare_subscriber(
             keys.all_poses(), zenoh.handlers.FifoChannel(self.settings.pose_queue)
         )
         intents = s.declare_subscriber(
-            keys.all_intents(), zenoh.handlers.FifoChannel(4096), allowed_origin=remote
+            keys.all_intents(ns), zenoh.handlers.FifoChannel(4096), allowed_origin=remote
         )
         expired = s.declare_subscriber(
-            keys.all_expired(), zenoh.handlers.FifoChannel(256), allowed_origin=remote
+            keys.all_expired(ns), zenoh.handlers.FifoChannel(256), allowed_origin=remote
         )
         handovers = s.declare_subscriber(
-            keys.all_handovers(), zenoh.handlers.FifoChannel(4096), allowed_origin=remote
+            keys.all_handovers(ns), zenoh.handlers.FifoChannel(4096), allowed_origin=remote
         )
         active = s.declare_subscriber(keys.layouts_active(), zenoh.handlers.FifoChannel(64))
         status = s.declare_subscriber(keys.all_policy_status(), zenoh.handlers.FifoChannel(256))
-        queries = s.declare_queryable(keys.all_intents(), zenoh.handlers.FifoChannel(64))
+        queries = s.declare_queryable(keys.all_intents(ns), zenoh.handlers.FifoChannel(64))
         members = s.liveliness().declare_subscriber(
             keys.all_tracker_members(),
             zenoh.handlers.FifoChannel(256),
             history=True,
+        )
+        pinned = s.liveliness().declare_subscriber(
+            keys.all_pinned_trackers(), zenoh.handlers.FifoChannel(256), history=True
         )
         alive = self.presence.liveliness().declare_subscriber(
             keys.all_alive(), zenoh.handlers.FifoChannel(1024)
@@ -669,9 +730,15 @@ class TrackerService:
         member = s.liveliness().declare_token(
             keys.tracker_member(self.settings.pool, self.settings.instance)
         )
+        pin = (
+            None
+            if ns is None
+            else s.liveliness().declare_token(keys.pinned_tracker(ns, self.settings.instance))
+        )
         self.settled_at = time.monotonic() + self.settings.handover_grace_s
         sources: list[tuple[Any, Any]] = [
             (members, self.on_member),
+            (pinned, self.on_pinned),
             (active, self.on_active),
             (status, self.on_status),
             (expired, self.on_expired),
@@ -680,7 +747,9 @@ class TrackerService:
             (queries, self.on_query),
             (intents, self.on_intent),
         ]
-        entities = (poses, intents, expired, handovers, active, status, queries, members, alive)
+        entities = (
+            poses, intents, expired, handovers, active, status, queries, members, pinned, alive
+        )  # fmt: skip
         next_stats = next_check = last_pass = time.monotonic()
         idle_wait = IDLE_WAIT_MIN_S
         try:
@@ -701,7 +770,7 @@ class TrackerService:
                     if item is None:
                         break
                     busy = True
-                    self.safely(self.on_pose, item)
+                    self.safely(self.on_pose, item, time.perf_counter())
                 while not self.fetcher.results.empty():
                     busy = True
                     self.safely(self.on_fetched, self.fetcher.results.get_nowait())
@@ -731,6 +800,8 @@ class TrackerService:
             # leave the pool at once and hand every worker over (the others take them over
             # from these states), before anything that can wait
             member.undeclare()  # type: ignore[no-untyped-call]
+            if pin is not None:
+                pin.undeclare()  # type: ignore[no-untyped-call]
             for worker in list(self.tracks):
                 self.safely(self.release, worker)
             for worker in list(self.tokens):
@@ -752,25 +823,13 @@ def seq_of(payload: bytes) -> int | None:
     return seq if isinstance(seq, int) else None
 
 
-def decode_pose(payload: bytes) -> PoseSample:
-    """A pose sample, parsed in one pass; a bad payload goes through :func:`decode` again so
-    that the error names exactly what is wrong.
-
-    Raises:
-        WireError: as :func:`shared.wire.decode`.
-    """
-    try:
-        return PoseSample.model_validate_json(payload)
-    except ValueError:
-        return decode(PoseSample, payload)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Composition root: settings, logging, session, service, loop, close."""
     settings = load_settings(argv, os.environ)
     configure_logging()
     stop = stop_on_signals()
-    session = open_session(settings.connect, stop, settings.lease_ms)
+    # estimates carry this session's timestamps (consumers can tell their age)
+    session = open_session(settings.connect, stop, settings.lease_ms, timestamping=True)
     if session is None:
         return 0
     try:

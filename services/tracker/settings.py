@@ -7,7 +7,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from services.session import DEFAULT_ENDPOINT, TRACKER_LEASE_MS, default_instance
-from shared.keys import KeySpace, check_id, root_for
+from shared.keys import ACTIVE, KeySpace, check_id, check_layout_id, pool_name, root_for
 
 DEFAULT_CONNECT = DEFAULT_ENDPOINT
 
@@ -20,9 +20,10 @@ class Settings:
         connect: Router endpoints to connect to.
         keys: The key space (root, optional site).
         instance: This instance's id (liveliness token, stats).
-        layout_id: Track on this layout instead of following ``layouts/active``.
-        pool: The trackers that share workers (rendezvous hashing among them): ``active``
-            for those following the active layout, ``layout-<id>`` for those pinned to one.
+        layout_id: Track on this layout instead of following ``layouts/active``; everything
+            the tracker publishes then lives under ``pinned/{layout_id}/``.
+        pool: The trackers that share workers (rendezvous hashing among them); by default
+            :func:`shared.keys.pool_name` (``active``, or ``layout-<id>`` when pinned).
         max_held: Poses held while no tables are available; beyond it the oldest is dropped
             (counted and published as a ``backlog_full`` rejection).
         pose_queue: Capacity of the subscriber's FIFO channel.
@@ -41,7 +42,7 @@ class Settings:
     keys: KeySpace
     instance: str = "tracker"
     layout_id: str | None = None
-    pool: str = "active"
+    pool: str = ACTIVE
     max_held: int = 10_000
     pose_queue: int = 4096
     fetch_timeout_s: float = 10.0
@@ -115,15 +116,16 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         p.error("--lease-ms must be >= 500")
     if args.handover_grace_s < 0 or args.handover_poses < 1:
         p.error("--handover-grace-s must be >= 0 and --handover-poses >= 1")
+    try:
+        layout_id = None if args.layout_id is None else check_layout_id(args.layout_id)
+    except ValueError as exc:
+        p.error(str(exc))
     return Settings(
         connect=tuple(connect),
         keys=KeySpace(root_for(args.site or env.get("AISLESIGHT_SITE") or None)),
         instance=check_id(args.instance or default_instance(), "instance"),
-        layout_id=None if args.layout_id is None else check_id(args.layout_id, "layout id"),
-        pool=check_id(
-            args.pool or ("active" if args.layout_id is None else f"layout-{args.layout_id}"),
-            "pool",
-        ),
+        layout_id=layout_id,
+        pool=check_id(args.pool or pool_name(layout_id), "pool"),
         max_held=args.max_held,
         fetch_timeout_s=args.fetch_timeout_s,
         stats_period_s=args.stats_period_s,

@@ -207,8 +207,10 @@ def test_policy_cache_answers_errors_and_registrations(system: System) -> None:
     assert payload == (system.cache_dir / f"{status.key}.aislpol").read_bytes()
     failed = wait_until("the broken layout's status", lambda: policy_status(s, K, "broken"))
     assert failed.state == "failed" and "grid" in failed.message
-    ok, payload = get_one(s, K.policy("broken"))
-    assert not ok and decode(ErrorReply, payload).code == "unknown_layout"
+    for key in (K.policy("broken"), K.layout("broken")):  # the status and the replies agree
+        ok, payload = get_one(s, key)
+        assert not ok and decode(ErrorReply, payload).code == "failed", key
+        assert "grid" in decode(ErrorReply, payload).message
 
 
 def test_policy_cache_restart_serves_from_disk(
@@ -245,6 +247,8 @@ def test_poses_are_held_until_tables_arrive_and_the_oldest_dropped(
     """A tracker pinned to a layout nobody registered yet holds at most 3 poses (the others are
     rejected as backlog_full), then tracks the held ones once the layout is registered."""
     s = system.session
+    rejected = Collector(s, K.all_rejected("late"))
+    intents = Collector(s, K.all_intents("late"))
     pinned = start_service(
         "services.tracker", system.endpoint, system.log_dir, "--layout-id", "late",
         "--max-held", "3", "--instance", "pinned",
@@ -255,15 +259,15 @@ def test_poses_are_held_until_tables_arrive_and_the_oldest_dropped(
         for row in rows:
             p = row.pose
             s.put(K.worker_pose("h1"), pose_bytes(p.t_s, p.x_m, p.y_m, p.heading_rad))
-        key = K.worker_rejected("h1")
-        wait_until("three backlog_full rejections", lambda: len(system.rejected.items(key)) >= 3)
-        dropped = system.rejected.items(key)
+        key = K.worker_rejected("h1", "late")
+        wait_until("three backlog_full rejections", lambda: len(rejected.items(key)) >= 3)
+        dropped = rejected.items(key)
         assert [r["code"] for r in dropped] == ["backlog_full"] * 3
         assert [r["t_s"] for r in dropped] == [r.pose.t_s for r in rows[:3]]
         s.put(K.layout("late"), LAYOUT.read_bytes())
 
         def late_intents() -> list[dict[str, Any]]:
-            return [i for i in intents_of(system, "h1") if i["layout_id"] == "late"]
+            return intents.items(K.worker_intent("h1", "late"))
 
         csv = tmp_path / "held.csv"
         lines = TRAJECTORY.read_text().splitlines()
@@ -275,9 +279,12 @@ def test_poses_are_held_until_tables_arrive_and_the_oldest_dropped(
         assert [g["seq"] for g in got] == list(range(1, len(want) + 1))
         for g, e in zip(got, want, strict=True):
             assert differences({k: g[k] for k in e}, e) == []
-        assert len(system.rejected.items(key)) == 3
+        assert len(rejected.items(key)) == 3
+        assert {g["layout_id"] for g in got} == {"late"}
     finally:
         assert pinned.stop() == 0, pinned.log()
+        rejected.sub.undeclare()
+        intents.sub.undeclare()
 
 
 def test_an_eight_connected_layout_is_tracked_like_replay(system: System, tmp_path: Path) -> None:
@@ -300,6 +307,7 @@ def test_an_eight_connected_layout_is_tracked_like_replay(system: System, tmp_pa
     csv.write_text("t_s,x_m,y_m\n" + "".join(f"{t},{x},{y}\n" for t, x, y in walk))
     want = replay_records(layout, csv)
     assert any(r["action"] in ("up_right", "up_left", "down_right", "down_left") for r in want)
+    intents = Collector(s, K.all_intents("diag8"))
     pinned = start_service(
         "services.tracker", system.endpoint, system.log_dir, "--layout-id", "diag8",
         "--instance", "diag8",
@@ -312,13 +320,14 @@ def test_an_eight_connected_layout_is_tracked_like_replay(system: System, tmp_pa
             s.put(K.worker_pose("d1"), pose_bytes(t, x, y, None))
 
         def got() -> list[dict[str, Any]]:
-            return [i for i in intents_of(system, "d1") if i["layout_id"] == "diag8"]
+            return intents.items(K.worker_intent("d1", "diag8"))
 
         wait_until("the diagonal walk's estimates", lambda: len(got()) >= len(want))
         for g, e in zip(got(), want, strict=True):
             assert differences({k: g[k] for k in e}, e) == []
     finally:
         assert pinned.stop() == 0, pinned.log()
+        intents.sub.undeclare()
 
 
 def test_the_tracker_follows_activations_and_survives_an_unknown_one(system: System) -> None:
@@ -334,10 +343,13 @@ def test_the_tracker_follows_activations_and_survives_an_unknown_one(system: Sys
     wait_until("the tiny tables", lambda: ready_status(s, K, "tiny"))
     s.put(K.layouts_active(), encode(ActiveLayout(layout_id="tiny")))
     wait_until("the switch to tiny", lambda: models_loaded() >= loaded + 1)
+    rejected = Collector(s, K.rejected())
     s.put(K.layouts_active(), encode(ActiveLayout(layout_id="nope")))  # refused, tiny stays
-    wait_until("tiny again", lambda: models_loaded() >= loaded + 2)
+    refusal = wait_until("the refusal", rejected.items)
+    assert refusal[0]["code"] == "unknown_layout" and refusal[0]["key"] == K.layouts_active()
     ok, payload = get_one(s, K.layouts_active())
     assert ok and decode(ActiveLayout, payload).layout_id == "tiny"
+    assert models_loaded() == loaded + 1  # the tracker never followed the refused request
     s.put(K.worker_pose("t1"), pose_bytes(0.0, 0.5, 0.5, 0.0))
     s.put(K.worker_pose("t1"), pose_bytes(1.0, 1.5, 0.5, 0.0))
     got = wait_until("t1's intent", lambda: intents_of(system, "t1"))

@@ -1,6 +1,6 @@
 import pytest
 
-from shared.keys import DEFAULT_ROOT, KeySpace, check_id, root_for, valid_id
+from shared.keys import DEFAULT_ROOT, KeySpace, check_id, pool_name, root_for, valid_id
 
 K = KeySpace()
 
@@ -73,3 +73,40 @@ def test_bad_roots_are_refused() -> None:
     for bad in ("", "a//b", "a/*", "/a"):
         with pytest.raises(ValueError, match="root"):
             KeySpace(bad)
+
+
+def test_a_pinned_pool_publishes_in_a_namespace_of_its_own() -> None:
+    """One key, one seq stream: what trackers pinned to a layout publish names the layout;
+    poses and alive tokens are everyone's."""
+    assert K.worker_intent("w1", "L") == "aislesight/pinned/L/workers/w1/intent"
+    assert K.worker_rejected("w1", "L") == "aislesight/pinned/L/workers/w1/rejected"
+    assert K.worker_expired("w1", "L") == "aislesight/pinned/L/workers/w1/expired"
+    assert K.worker_handover("w1", "L") == "aislesight/pinned/L/workers/w1/handover"
+    assert K.worker_tracked("w1", "i", "L") == "aislesight/pinned/L/workers/w1/tracked/i"
+    assert K.all_intents("L") == "aislesight/pinned/L/workers/*/intent"
+    assert K.all_tracked("L") == "aislesight/pinned/L/workers/*/tracked/*"
+    assert K.all_expired("L") == "aislesight/pinned/L/workers/*/expired"
+    assert K.all_handovers("L") == "aislesight/pinned/L/workers/*/handover"
+    assert K.all_rejected("L") == "aislesight/pinned/L/workers/*/rejected"
+    assert K.rejected() == "aislesight/rejected"
+    assert K.rejected("L") == "aislesight/pinned/L/rejected"
+    assert K.pinned_tracker("L", "i") == "aislesight/pinned/L/trackers/i"
+    assert K.all_pinned_trackers() == "aislesight/pinned/*/trackers/*"
+    assert K.pinned_tracker_of(K.pinned_tracker("L", "i")) == ("L", "i")
+    assert K.pinned_tracker_of(K.tracker_member("layout-L", "i")) is None
+    assert K.worker_of(K.worker_intent("w1", "L"), "intent", "L") == "w1"
+    assert K.worker_of(K.worker_intent("w1", "L"), "intent") is None
+    assert K.worker_of(K.worker_intent("w1"), "intent", "L") is None
+    assert K.tracked_of(K.worker_tracked("w1", "i", "L"), "L") == ("w1", "i")
+    assert K.tracked_of(K.worker_tracked("w1", "i", "L")) is None
+    assert K.tracked_of(K.worker_tracked("w1", "i")) == ("w1", "i")
+    with pytest.raises(ValueError, match="reserved"):
+        K.worker_intent("w1", "active")
+    assert K.layout_requests() == "aislesight/layouts/**"
+
+
+def test_the_pool_name_rule() -> None:
+    assert pool_name(None) == "active"
+    assert pool_name("aisle-7") == "layout-aisle-7"
+    with pytest.raises(ValueError):
+        pool_name("a/b")

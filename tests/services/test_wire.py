@@ -17,8 +17,11 @@ from shared.wire import (
     PolicyStatus,
     PoseSample,
     Rejection,
+    ServiceStats,
     WireError,
+    WorkerExpired,
     decode,
+    decode_pose,
     encode,
     intent_estimate,
     track_from_state,
@@ -39,14 +42,62 @@ def model() -> IntentModel:
 def test_pose_round_trip_and_defaults() -> None:
     p = PoseSample(t_s=1.5, x_m=2.0, y_m=-3.25, heading_rad=0.5, layout_id="aisle-3")
     assert decode(PoseSample, encode(p)) == p
-    q = decode(PoseSample, b'{"t_s": 1, "x_m": 2, "y_m": 3}')
+    q = decode(PoseSample, b'{"schema_version": 1, "t_s": 1, "x_m": 2, "y_m": 3}')
     assert (q.schema_version, q.heading_rad, q.layout_id) == (1, None, None)
     assert q.to_pose() == Pose(1.0, 2.0, 3.0, None)
+    assert PoseSample(t_s=1.0, x_m=2.0, y_m=3.0).schema_version == 1  # defaulted in Python
 
 
-def test_pose_ignores_unknown_fields() -> None:
-    q = decode(PoseSample, b'{"t_s": 1, "x_m": 2, "y_m": 3, "future_field": [1, 2]}')
-    assert q.x_m == 2.0 and not hasattr(q, "future_field")
+def test_pose_ignores_unknown_fields_and_accepts_newer_versions() -> None:
+    for payload in (
+        b'{"schema_version": 1, "t_s": 1, "x_m": 2, "y_m": 3, "future_field": [1, 2]}',
+        b'{"schema_version": 7, "t_s": 1, "x_m": 2, "y_m": 3, "future_field": [1, 2]}',
+    ):
+        for q in (decode(PoseSample, payload), decode_pose(payload)):
+            assert q.x_m == 2.0 and not hasattr(q, "future_field")
+
+
+STRICT = [
+    (b'{"t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema_version: Field required"),
+    (b'{"schema_version": 1, "t_s": 1, "x_m": true, "y_m": 1}', "invalid_payload", "x_m"),
+    (b'{"schema_version": 1, "t_s": 1, "x_m": 1, "y_m": "1.5"}', "invalid_payload", "y_m"),
+    (b'{"schema_version": 1, "t_s": false, "x_m": 1, "y_m": 1}', "invalid_payload", "t_s"),
+    (b'{"schema_version": 1, "t_s": 1, "x_m": 1, "y_m": 1, "heading_rad": "0"}', "invalid_payload", "heading_rad"),
+    (b'{"schema_version": 1, "t_s": 1, "x_m": 1, "y_m": 1, "layout_id": 7}', "invalid_payload", "layout_id"),
+    (b'{"schema_version": true, "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema_version"),
+    (b'{"schema_version": "1", "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema_version"),
+    (b'{"schema_version": 1.0, "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema_version"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("payload", "code", "text"), STRICT)
+def test_poses_are_decoded_strictly(payload: bytes, code: str, text: str) -> None:
+    """Booleans and numeric strings are not numbers; the version must be on the wire (the
+    hot path and the general decoder agree)."""
+    for decoder in (decode_pose, lambda p: decode(PoseSample, p)):
+        with pytest.raises(WireError) as info:
+            decoder(payload)
+        assert info.value.code == code
+        assert text in info.value.message
+
+
+def test_every_other_model_ignores_unknown_fields() -> None:
+    for m in [
+        Rejection(worker_id=None, t_s=None, code="bad_key", message="x", key="k"),
+        ActiveLayout(layout_id="aisle-3", instance="cache-1"),
+        PolicyStatus(layout_id="aisle-3", state="building", phase="queued"),
+        ErrorReply(code="building", message="wait"),
+        ServiceStats(service="s", instance="i", counters={"a": 0}),
+        WorkerExpired(worker_id="w", reason="timeout", idle_s=1.0, instance="i"),
+    ]:
+        raw = json.loads(encode(m))
+        raw["future_field"] = {"x": [1]}
+        assert decode(type(m), json.dumps(raw)) == m
+    old = decode(ActiveLayout, b'{"layout_id": "a"}')  # a request without the new field
+    assert old.instance is None and old.schema_version == 1
+    assert (
+        decode(ServiceStats, b'{"service": "s", "instance": "i", "counters": {}}').histograms == {}
+    )
 
 
 @pytest.mark.parametrize(
@@ -55,19 +106,24 @@ def test_pose_ignores_unknown_fields() -> None:
         (b"{not json", "malformed_json", "not valid JSON"),
         (b"\xff\xfe", "malformed_json", "not valid JSON"),
         (b"[1, 2]", "malformed_json", "JSON object"),
-        (b'{"t_s": NaN, "x_m": 1, "y_m": 1}', "invalid_value", "t_s"),
-        (b'{"t_s": 1, "x_m": Infinity, "y_m": 1}', "invalid_value", "x_m"),
-        (b'{"t_s": 1, "x_m": 1, "y_m": 1, "heading_rad": -Infinity}', "invalid_value", "heading"),
-        (b'{"t_s": 1, "x_m": 1}', "invalid_payload", "y_m"),
-        (b'{"t_s": "soon", "x_m": 1, "y_m": 1}', "invalid_payload", "t_s"),
+        (b'{"schema_version": 1, "t_s": NaN, "x_m": 1, "y_m": 1}', "invalid_value", "t_s"),
+        (b'{"schema_version": 1, "t_s": 1, "x_m": Infinity, "y_m": 1}', "invalid_value", "x_m"),
+        (
+            b'{"schema_version": 1, "t_s": 1, "x_m": 1, "y_m": 1, "heading_rad": -Infinity}',
+            "invalid_value",
+            "heading",
+        ),
+        (b'{"schema_version": 1, "t_s": 1, "x_m": 1}', "invalid_payload", "y_m"),
+        (b'{"schema_version": 1, "t_s": "soon", "x_m": 1, "y_m": 1}', "invalid_payload", "t_s"),
         (b'{"schema_version": 0, "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema"),
     ],
 )
 def test_bad_poses_are_refused_with_a_reason(payload: bytes, code: str, text: str) -> None:
-    with pytest.raises(WireError) as info:
-        decode(PoseSample, payload)
-    assert info.value.code == code
-    assert text in info.value.message
+    for decoder in (decode_pose, lambda p: decode(PoseSample, p)):
+        with pytest.raises(WireError) as info:
+            decoder(payload)
+        assert info.value.code == code
+        assert text in info.value.message
 
 
 def test_models_are_frozen() -> None:
@@ -133,7 +189,9 @@ def test_track_state_is_checked(model: IntentModel) -> None:
 def test_other_messages_round_trip() -> None:
     messages = [
         Rejection(worker_id="w1", t_s=None, code="malformed_json", message="x", key="k"),
+        Rejection(worker_id=None, t_s=None, code="bad_key", message="x", key="k"),
         ActiveLayout(layout_id="aisle-3"),
+        ActiveLayout(layout_id="aisle-3", instance="cache-1"),
         PolicyStatus(layout_id="aisle-3", state="building", phase="value iteration", progress=0.5),
         ErrorReply(code="building", message="wait"),
     ]

@@ -696,6 +696,9 @@
     source.addEventListener("rejected", (ev) => handle(ev, onRejected));
     source.addEventListener("expired", (ev) => handle(ev, onExpired));
     source.addEventListener("layout", (ev) => handle(ev, onLayout));
+    // the gateway could not resume us exactly: the snapshot is the truth again
+    source.addEventListener("reset", () => resync());
+    source.addEventListener("dropped", () => onError()); // we fell behind: reconnect afresh
   }
 
   function handle(ev, fn) {
@@ -829,7 +832,14 @@
       loadLayout(active).catch((err) => console.warn("layout", err));
       return;
     }
-    if (ev.layout_id === active && ev.status) setStatus(ev.status);
+    if (ev.layout_id === active && ev.status) {
+      const before = state.status;
+      setStatus(ev.status);
+      // the same id with new tables (the document was replaced): redraw it
+      if (ev.status.state === "ready" && before && before.key && ev.status.key && before.key !== ev.status.key) {
+        loadLayout(active).catch((err) => console.warn("layout", err));
+      }
+    }
   }
 
   // ---------------------------------------------------------------- clocks

@@ -18,7 +18,7 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from services.gateway import errors
 from services.gateway.api import Context, build_router
-from services.gateway.errors import error_response
+from services.gateway.errors import BodyLimitMiddleware, error_response
 from services.gateway.events import Notifier
 from services.gateway.ingest import Ingest
 from services.gateway.metrics import GatewayMetrics, HttpMetricsMiddleware
@@ -100,7 +100,6 @@ def create_app(settings: GatewaySettings) -> FastAPI:
         version="1",
         description=DESCRIPTION,
         lifespan=lifespan,
-        max_body_size=settings.max_body_bytes,
     )
     app.state.ctx = ctx
     app.state.api_keys = ctx.api_keys
@@ -113,6 +112,7 @@ def create_app(settings: GatewaySettings) -> FastAPI:
             allow_methods=["GET", "POST", "PUT"],
             allow_headers=["Authorization", "Content-Type", "Last-Event-ID"],
         )
+    app.add_middleware(BodyLimitMiddleware, limit=settings.max_body_bytes)
     app.add_middleware(HttpMetricsMiddleware, metrics=metrics)
 
     @app.get("/healthz", response_model=Health, tags=["probes"], summary="The process is up")

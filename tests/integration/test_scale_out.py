@@ -271,19 +271,27 @@ def test_a_tracker_that_stops_cleanly_hands_its_workers_over(bus: Bus) -> None:
 
 
 def test_a_tracker_pinned_to_a_layout_is_a_pool_of_its_own(bus: Bus) -> None:
+    """Both pools track every worker, each in its own namespace: the active pool's tokens and
+    estimates under ``workers/``, the pinned pool's under ``pinned/{layout_id}/workers/``."""
     a = tracker(bus, "so-a")
     pin = tracker(bus, "so-pin", "--layout-id", LAYOUT_ID)
+    pinned_intents = Collector(bus.session, K.all_intents(LAYOUT_ID))
     try:
         workers = [f"pw{i}" for i in range(6)]
         publish_rows(bus.session, workers, range(0, 6))
 
-        def both() -> bool:
-            return all(sorted(v) == ["so-a", "so-pin"] for v in tracked(bus.session).values())
+        def pinned_tracked() -> dict[str, list[str]]:
+            out: dict[str, list[str]] = {}
+            for key in tokens(bus.session, K.all_tracked(LAYOUT_ID)):
+                parsed = K.tracked_of(key, LAYOUT_ID)
+                assert parsed is not None, key
+                out.setdefault(parsed[0], []).append(parsed[1])
+            return out
 
-        wait_until(
-            "every worker tracked in both pools",
-            lambda: set(tracked(bus.session)) >= set(workers) and both(),
-        )
+        every = {w: ["so-a"] for w in workers}
+        wait_until("every worker tracked by so-a", lambda: tracked(bus.session) == every)
+        pinned_every = {w: ["so-pin"] for w in workers}
+        wait_until("every worker tracked by so-pin", lambda: pinned_tracked() == pinned_every)
         assert stats(bus.session, "so-a")["trackers_live"] == 1
         assert stats(bus.session, "so-pin")["trackers_live"] == 1
         pools = tokens(bus.session, "aislesight/trackers/*/*")
@@ -291,7 +299,15 @@ def test_a_tracker_pinned_to_a_layout_is_a_pool_of_its_own(bus: Bus) -> None:
             K.tracker_member("active", "so-a"),
             K.tracker_member(f"layout-{LAYOUT_ID}", "so-pin"),
         ]
+        for w in workers:  # one seq stream per key
+            for items in (
+                bus.intents.items(K.worker_intent(w)),
+                pinned_intents.items(K.worker_intent(w, LAYOUT_ID)),
+            ):
+                seqs = [i["seq"] for i in items]
+                assert seqs == list(range(1, len(seqs) + 1)) and seqs, w
     finally:
+        pinned_intents.sub.undeclare()
         assert pin.stop() == 0, pin.log()
         assert a.stop() == 0, a.log()
 

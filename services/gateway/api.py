@@ -5,8 +5,6 @@ policy cache over zenoh, exactly as any zenoh client would send them."""
 from __future__ import annotations
 
 import asyncio
-import base64
-import binascii
 import json
 import time
 from dataclasses import dataclass
@@ -20,6 +18,7 @@ from services.gateway.models import (
     ActiveRequest,
     LayoutEntry,
     LayoutList,
+    LayoutRegistration,
     Registered,
     ServiceInstance,
     ServiceList,
@@ -71,20 +70,23 @@ def summary(entry: WorkerEntry, now_s: float, stale_after_s: float) -> WorkerSum
     )  # fmt: skip
 
 
+CURSOR_PATTERN = r"^([0-9a-f]{2}){1,128}$"
+
+
 def encode_cursor(worker_id: str) -> str:
-    return base64.urlsafe_b64encode(worker_id.encode()).decode().rstrip("=")
+    """An opaque cursor: the last worker id of a page, hex of its UTF-8 bytes."""
+    return worker_id.encode().hex()
 
 
-def decode_cursor(cursor: str) -> str:
-    """The worker id a cursor continues after.
+def decode_cursor(cursor: str) -> bytes:
+    """What a cursor continues after (pages are ordered by the ids' UTF-8 bytes).
 
     Raises:
-        ApiError: 422 ``invalid_cursor``.
+        ApiError: 422 ``invalid_cursor`` (the route's pattern already refuses most).
     """
     try:
-        worker = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
-        return check_id(worker, "cursor")
-    except (ValueError, binascii.Error, UnicodeDecodeError):
+        return bytes.fromhex(cursor)
+    except ValueError:
         raise ApiError(422, "invalid_cursor", f"cursor {cursor[:64]!r} is not one this "
                        "gateway gave out") from None  # fmt: skip
 
@@ -92,7 +94,8 @@ def decode_cursor(cursor: str) -> str:
 def build_router(ctx: Context) -> APIRouter:
     """Every ``/api/v1`` route except the event stream."""
     router = APIRouter(prefix="/api/v1")
-    read, write = READ, WRITE
+    # reads declare (and check) the bearer scheme only when they need a key
+    read, write = (READ if ctx.settings.read_requires_key else []), WRITE
     st, settings = ctx.state, ctx.settings
 
     # --- workers ------------------------------------------------------------------------
@@ -105,7 +108,9 @@ def build_router(ctx: Context) -> APIRouter:
         state: Annotated[Literal["irrational", "unknown"] | None, Query()] = None,
         stale: Annotated[bool | None, Query()] = None,
         limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-        cursor: Annotated[str | None, Query(max_length=256)] = None,
+        cursor: Annotated[
+            str | None, Query(pattern=CURSOR_PATTERN, description="`next` of the previous page")
+        ] = None,
     ) -> WorkerPage:
         after = decode_cursor(cursor) if cursor else None
         now = time.monotonic()
@@ -113,7 +118,7 @@ def build_router(ctx: Context) -> APIRouter:
         page: list[WorkerSummary] = []
         next_cursor = None
         for worker in st.worker_ids():
-            if after is not None and worker <= after:
+            if after is not None and worker.encode() <= after:
                 continue
             entry = st.worker(worker)
             if entry is None:
@@ -224,7 +229,7 @@ def build_router(ctx: Context) -> APIRouter:
         summary="Register (or replace) a layout; the policy cache builds its tables",
     )  # fmt: skip
     async def post_layout(
-        doc: LayoutDoc,
+        doc: LayoutRegistration,
         layout_id: Annotated[
             str | None, Query(pattern=ID_PATTERN, description="default: the document's name")
         ] = None,

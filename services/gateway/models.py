@@ -7,6 +7,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from shared.layout_file import LayoutDoc
 from shared.wire import IntentEstimate, PolicyStatus, ServiceStats
 
 _PROBS = {"G1": 0.02, "G2": 0.9, "G3": 0.03, "unknown": 0.04, "irrational": 0.01}
@@ -146,6 +147,13 @@ class Registered(BaseModel):
     )  # fmt: skip
     layout_id: str
     status: PolicyStatus | None
+
+
+class LayoutRegistration(LayoutDoc):
+    """Body of ``POST /api/v1/layouts``: a layout document (``docs/layout.schema.json``)
+    whose ``name`` is its id unless the request names another."""
+
+    name: str = Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.:@+=~-]+$")
 
 
 class ActiveRequest(BaseModel):

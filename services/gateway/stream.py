@@ -51,7 +51,7 @@ def build_stream_router(
     router = APIRouter(prefix="/api/v1")
 
     @router.get(
-        "/events", dependencies=READ, tags=["events"],
+        "/events", dependencies=READ if ctx.settings.read_requires_key else [], tags=["events"],
         responses={
             200: {"content": {"text/event-stream": {"schema": {"type": "string"}}},
                   "description": "intent, rejected, expired, layout events"},

@@ -95,7 +95,7 @@ def test_worker_list_pages_and_filters(gw: Stack, walked: list[dict[str, Any]]) 
         ("/api/v1/workers/nobody", 404, "unknown_worker"),
         ("/api/v1/workers/nobody/history", 404, "unknown_worker"),
         ("/api/v1/workers/bad%20id", 422, "invalid_request"),
-        ("/api/v1/workers?cursor=%21%21", 422, "invalid_cursor"),
+        ("/api/v1/workers?cursor=%21%21", 422, "invalid_request"),
         ("/api/v1/workers?limit=0", 422, "invalid_request"),
         ("/api/v1/layouts/nowhere", 404, "unknown_layout"),
         ("/api/v1/layouts/nowhere/status", 404, "unknown_layout"),

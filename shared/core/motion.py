@@ -333,7 +333,8 @@ def ingest_pose(
         steps, since = _stay_steps(p, st, t)
         return MotionState(st.cell, st.heading, since, t, x, y, ref_x, ref_y), steps, None
     assert st.last_t_s is not None
-    reach_m = p.max_speed_mps * (t - st.last_t_s) + layout.cell_size_m
+    dt = t - st.last_t_s
+    reach_m = p.max_speed_mps * dt + layout.cell_size_m
     max_len = 2 * math.ceil(reach_m / layout.cell_size_m) + 2
     steps_or_none = _steps_for_change(layout, st, cell, k, t, max_len, connectivity)
     if steps_or_none is None:
@@ -342,7 +343,8 @@ def ingest_pose(
             [],
             Rejection(
                 "unreachable_step",
-                f"no walk of at most {max_len} cells from cell {st.cell} to {cell} "
+                f"no walk of at most {max_len} moves (2*ceil((max_speed_mps*dt + cell_size_m)"
+                f"/cell_size_m) + 2, dt = {dt:.3f} s) from cell {st.cell} to {cell} "
                 "through free cells",
             ),
         )

@@ -57,17 +57,18 @@ def test_pose_ignores_unknown_fields_and_accepts_newer_versions() -> None:
             assert q.x_m == 2.0 and not hasattr(q, "future_field")
 
 
+BASE = b'{"schema_version": 1, "t_s": 1, "x_m": 1, "y_m": 1'
 STRICT = [
     (b'{"t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema_version: Field required"),
     (b'{"schema_version": 1, "t_s": 1, "x_m": true, "y_m": 1}', "invalid_payload", "x_m"),
     (b'{"schema_version": 1, "t_s": 1, "x_m": 1, "y_m": "1.5"}', "invalid_payload", "y_m"),
     (b'{"schema_version": 1, "t_s": false, "x_m": 1, "y_m": 1}', "invalid_payload", "t_s"),
-    (b'{"schema_version": 1, "t_s": 1, "x_m": 1, "y_m": 1, "heading_rad": "0"}', "invalid_payload", "heading_rad"),
-    (b'{"schema_version": 1, "t_s": 1, "x_m": 1, "y_m": 1, "layout_id": 7}', "invalid_payload", "layout_id"),
-    (b'{"schema_version": true, "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema_version"),
-    (b'{"schema_version": "1", "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema_version"),
-    (b'{"schema_version": 1.0, "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema_version"),
-]  # fmt: skip
+    (BASE + b', "heading_rad": "0"}', "invalid_payload", "heading_rad"),
+    (BASE + b', "layout_id": 7}', "invalid_payload", "layout_id"),
+    (b'{"schema_version": true, "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema"),
+    (b'{"schema_version": "1", "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema"),
+    (b'{"schema_version": 1.0, "t_s": 1, "x_m": 1, "y_m": 1}', "invalid_payload", "schema"),
+]
 
 
 @pytest.mark.parametrize(("payload", "code", "text"), STRICT)

@@ -1,4 +1,5 @@
-"""``aislesight up``: router, policy cache, tracker and demo fleet; a signal stops them all."""
+"""``aislesight up``: router, policy cache, tracker(s), gateway and demo fleet; a dead child is
+restarted, one that cannot start stops the stack, a signal stops them all."""
 
 from __future__ import annotations
 
@@ -9,11 +10,14 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import httpx
 import pytest
+import zenoh
 
 from shared.core.motion import pose_cell
 from shared.keys import KeySpace
@@ -23,6 +27,7 @@ from tests.integration.support import (
     ROOT,
     TIMEOUT_S,
     Collector,
+    TimedCollector,
     child_env,
     client,
     free_port,
@@ -33,6 +38,7 @@ from tests.integration.support import (
 
 K = KeySpace()
 LAYOUT = ROOT / "examples" / "paper" / "layout.json"
+HAS_GATEWAY = (ROOT / "services" / "gateway" / "__main__.py").exists()
 
 
 def alive(pid: int) -> bool:
@@ -48,38 +54,73 @@ def alive(pid: int) -> bool:
     return state != "Z"
 
 
+class Up:
+    """A running ``aislesight up`` and the lines of its stdout."""
+
+    def __init__(self, tmp_path: Path, *extra: str, gateway: bool = HAS_GATEWAY) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.http_port = free_port()
+        cmd = [sys.executable, "-m", "services.cli", "up", "--zenoh-listen", self.endpoint,
+               "--cache-dir", str(tmp_path / "cache"), *extra]  # fmt: skip
+        cmd += ["--http-port", str(self.http_port)] if gateway else ["--no-gateway"]
+        self.proc = subprocess.Popen(
+            cmd, cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, text=True
+        )
+        self._lines: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        self.pids: set[int] = set()  # every child pid ever printed
+        stdout = self.proc.stdout
+        assert stdout is not None
+        threading.Thread(target=lambda: [self._lines.put(x) for x in stdout], daemon=True).start()
+
+    def lines(self) -> list[str]:
+        """Every stdout line so far."""
+        while not self._lines.empty():
+            line = self._lines.get_nowait().rstrip("\n")
+            self.seen.append(line)
+            if line.startswith(("started ", "restarted ")):
+                self.pids.add(int(line.split()[3]))
+        return self.seen
+
+    def wait_line(
+        self, what: str, match: Callable[[str], bool], timeout_s: float = TIMEOUT_S
+    ) -> str:
+        """The first line (already seen or coming) that ``match`` accepts."""
+        return str(wait_until(what, lambda: next(filter(match, self.lines()), None), timeout_s))
+
+    def started(self) -> dict[str, int]:
+        """Child name -> pid of the banner's ``started NAME pid N`` lines."""
+        found = [ln.split() for ln in self.lines() if ln.startswith("started ")]
+        return {words[1]: int(words[3]) for words in found}
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.lines()
+        for pid in self.pids:  # never leave a child behind, even when the test fails
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
 @contextmanager
-def running_up(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], dict[str, int]]]:
-    """``aislesight up`` with two simulated workers, once both workers' intents arrive."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    cmd = [sys.executable, "-m", "services.cli", "up", "--zenoh-listen", endpoint, "--workers",
-           "2", "--cache-dir", str(tmp_path / "cache")]  # fmt: skip
-    up = subprocess.Popen(cmd, cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, text=True)
-    lines: queue.Queue[str] = queue.Queue()
-    stdout = up.stdout
-    assert stdout is not None
-    threading.Thread(target=lambda: [lines.put(x) for x in stdout], daemon=True).start()
-    seen: list[str] = []
+def running_up(tmp_path: Path, *extra: str, workers: int = 2) -> Iterator[Up]:
+    """``aislesight up`` with simulated workers, once every worker's intents arrive."""
+    up = Up(tmp_path, "--workers", str(workers), *extra)
     session = None
-    pids: dict[str, int] = {}
     try:
-
-        def banner_done() -> bool:
-            while not lines.empty():
-                seen.append(lines.get_nowait())
-            return any(line.startswith("publish poses on") for line in seen)
-
-        wait_until("up's banner", banner_done)
-        pids = {ln.split()[1]: int(ln.split()[-1]) for ln in seen if ln.startswith("started ")}
-        assert set(pids) == {"policy_cache", "tracker", "simulator"}
-        assert any(K.all_intents() in ln for ln in seen)
-        assert any(K.all_rejected() in ln for ln in seen)
-        session = client(endpoint)
+        up.wait_line("up's banner", lambda ln: ln.startswith("publish poses on"))
+        assert {"policy_cache", "simulator"} <= set(up.started())
+        assert ("gateway" in up.started()) == HAS_GATEWAY
+        assert any(K.all_intents() in ln for ln in up.lines())
+        assert any(K.all_rejected() in ln for ln in up.lines())
+        session = client(up.endpoint)
         intents = Collector(session, K.all_intents())
         rejected = Collector(session, K.all_rejected())
+        wanted = {f"sim-{i + 1}" for i in range(workers)}
         wait_until(
-            "intents of both simulated workers",
-            lambda: {i["worker_id"] for i in intents.items()} >= {"sim-1", "sim-2"},
+            "intents of every simulated worker",
+            lambda: {i["worker_id"] for i in intents.items()} >= wanted,
             timeout_s=40.0,
         )
         services = tokens(session, K.all_services())
@@ -90,31 +131,168 @@ def running_up(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], dict[str
         assert rejected.items() == []  # the simulated walks are valid input
         session.close()
         session = None
-        yield up, pids
+        yield up
     finally:
         if session is not None:
             session.close()
-        if up.poll() is None:
-            up.kill()
-            up.wait()
-        for pid in pids.values():  # never leave a child behind, even when the test fails
-            if alive(pid):
-                os.kill(pid, signal.SIGKILL)
+        up.close()
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_up_runs_the_demo_and_a_signal_stops_everything(tmp_path: Path, signum: int) -> None:
-    with running_up(tmp_path) as (up, pids):
-        up.send_signal(signum)
-        assert up.wait(timeout=TIMEOUT_S + 10) == 0
-        assert not any(alive(pid) for pid in pids.values())  # reaped by up: no orphans
+    with running_up(tmp_path) as up:
+        assert set(up.started()) >= {"policy_cache", "tracker", "simulator"}
+        up.proc.send_signal(signum)
+        assert up.proc.wait(timeout=TIMEOUT_S + 10) == 0
+        assert not any(alive(pid) for pid in up.started().values())  # reaped: no orphans
 
 
 def test_children_stop_by_themselves_when_up_is_killed(tmp_path: Path) -> None:
-    with running_up(tmp_path) as (up, pids):
-        up.kill()
-        up.wait()
-        wait_until("every child to exit", lambda: not any(alive(p) for p in pids.values()))
+    with running_up(tmp_path) as up:
+        up.proc.kill()
+        up.proc.wait()
+        pids = up.started().values()
+        wait_until("every child to exit", lambda: not any(alive(p) for p in pids))
+
+
+def last_seen(intents: TimedCollector, workers: set[str], since: float) -> bool:
+    """True when every worker of ``workers`` has an estimate that arrived after ``since``."""
+    return all(any(t > since for t, _ in intents.timed(K.worker_intent(w))) for w in workers)
+
+
+def tracker_instances(session: zenoh.Session) -> set[str]:
+    """Instance ids of the live trackers."""
+    found = tokens(session, K.all_services("tracker"))
+    return {key.rsplit("/", 1)[1] for key in found}
+
+
+def tracked_by(session: zenoh.Session) -> dict[str, set[str]]:
+    """Worker -> instances holding its ``tracked`` token."""
+    out: dict[str, set[str]] = {}
+    for key in tokens(session, K.all_tracked()):
+        parsed = K.tracked_of(key)
+        assert parsed is not None
+        out.setdefault(parsed[0], set()).add(parsed[1])
+    return out
+
+
+def test_a_killed_tracker_is_restarted_and_serves_again(tmp_path: Path) -> None:
+    workers = {"sim-1", "sim-2", "sim-3"}
+    extra = ("--trackers", "2", "--status-period-s", "1")
+    with running_up(tmp_path, *extra, workers=len(workers)) as up:
+        session = client(up.endpoint)
+        stopped: int | None = None
+        try:
+            intents = TimedCollector(session, K.all_intents())
+            pids = up.started()
+            wait_until("two trackers", lambda: len(tracker_instances(session)) == 2)
+            old = tracker_instances(session)
+            os.kill(pids["tracker-1"], signal.SIGKILL)
+            line = up.wait_line("the restart", lambda ln: ln.startswith("restarted tracker-1"))
+            words = line.split()
+            new_pid = int(words[3])
+            assert line == f"restarted tracker-1 pid {new_pid} (exit -9, restart 1)"
+            assert new_pid != pids["tracker-1"] and alive(new_pid)
+            restarted_at = time.monotonic()
+            new = wait_until(
+                "the restarted tracker's token",
+                lambda: (tracker_instances(session) - old) or None,
+            )
+            assert len(new) == 1 and len(tracker_instances(session)) == 2
+            (new_instance,) = new
+            wait_until(
+                "estimates of every worker after the restart",
+                lambda: last_seen(intents, workers, restarted_at),
+            )
+            assert up.proc.poll() is None
+            # the restarted tracker serves: with the other one stopped, it takes every worker
+            stopped = pids["tracker-2"]
+            os.kill(stopped, signal.SIGSTOP)
+            wait_until(
+                "the restarted tracker to track every worker",
+                lambda: all(tracked_by(session).get(w) == {new_instance} for w in workers),
+            )
+            taken_at = time.monotonic()
+            wait_until(
+                "estimates of every worker from the restarted tracker",
+                lambda: last_seen(intents, workers, taken_at),
+            )
+            os.kill(stopped, signal.SIGCONT)
+            stopped = None
+            resumed_at = time.monotonic()
+            wait_until(
+                "estimates of every worker once both serve",
+                lambda: last_seen(intents, workers, resumed_at + 3.0),
+                timeout_s=TIMEOUT_S + 3.0,
+            )
+            assert up.proc.poll() is None
+            up.wait_line(
+                "a status line with every worker, a rate and the ready layout",
+                lambda ln: (
+                    ln.startswith("[")
+                    and " 3 workers tracked · " in ln
+                    and " - estimates/s" not in ln
+                    and ln.endswith("layout paper-20x20 ready")
+                ),
+                timeout_s=TIMEOUT_S,
+            )
+        finally:
+            if stopped is not None:
+                os.kill(stopped, signal.SIGCONT)
+            session.close()
+        up.proc.send_signal(signal.SIGTERM)
+        assert up.proc.wait(timeout=TIMEOUT_S + 10) == 0
+        up.lines()
+        assert not any(alive(pid) for pid in up.pids)
+
+
+def test_a_child_that_cannot_start_stops_up(tmp_path: Path) -> None:
+    not_a_folder = tmp_path / "file"
+    not_a_folder.write_text("")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cmd = [sys.executable, "-m", "services.cli", "up", "--zenoh-listen", endpoint,
+           "--no-demo", "--no-gateway", "--cache-dir", str(not_a_folder)]  # fmt: skip
+    up = subprocess.Popen(
+        cmd, cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        out, err = up.communicate(timeout=90)
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait()
+    assert up.returncode == 1, err
+    restarts = [ln for ln in out.splitlines() if ln.startswith("restarted policy_cache")]
+    assert [ln.split("(")[1] for ln in restarts] == [f"exit 1, restart {k})" for k in range(1, 5)]
+    assert "policy_cache exited 5 times in a row within 10 s of starting" in err
+    assert out.splitlines()[-1] == "stopped"
+    pids = [
+        int(ln.split()[3]) for ln in out.splitlines() if ln.startswith(("started", "restarted"))
+    ]
+    assert not any(alive(pid) for pid in pids)
+
+
+@pytest.mark.skipif(not HAS_GATEWAY, reason="no services/gateway in this checkout")
+def test_up_starts_the_gateway(tmp_path: Path) -> None:
+    up = Up(tmp_path, "--no-demo")
+    try:
+        up.wait_line("up's banner", lambda ln: ln.startswith("publish poses on"))
+        base = f"http://127.0.0.1:{up.http_port}"
+        assert f"dashboard: {base}/" in up.lines()
+        assert f"api: {base}/api/v1" in up.lines()
+        assert "gateway" in up.started()
+
+        def healthy() -> bool:
+            try:
+                return httpx.get(f"{base}/healthz", timeout=2.0).status_code == 200
+            except httpx.HTTPError:
+                return False
+
+        wait_until("the gateway's /healthz", healthy, timeout_s=30.0)
+        up.proc.send_signal(signal.SIGTERM)
+        assert up.proc.wait(timeout=TIMEOUT_S + 10) == 0
+    finally:
+        up.close()
 
 
 def test_simulate_publishes_valid_walks(tmp_path: Path) -> None:

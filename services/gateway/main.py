@@ -5,6 +5,7 @@ logging, the app, uvicorn; SIGINT/SIGTERM stop it (open SSE streams are closed a
 from __future__ import annotations
 
 import logging
+import sys
 from collections.abc import Sequence
 
 import uvicorn
@@ -14,12 +15,16 @@ from services.gateway.settings import load_settings
 from services.process import configure_logging
 
 log = logging.getLogger("aislesight.gateway")
+SWITCH_INTERVAL_S = 0.001
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the gateway until stopped; returns the exit status."""
     settings = load_settings(argv)
     configure_logging()
+    # the ingest thread and the event loop share the GIL: hand it over every millisecond
+    # (CPython's default is 5 ms), so that a request never waits long behind a batch
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     app = create_app(settings)
     config = uvicorn.Config(
         app,

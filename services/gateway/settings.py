@@ -60,6 +60,9 @@ class GatewaySettings(BaseSettings):
     """A worker with no estimate for this long is forgotten (expired ones at once)."""
     sse_buffer: int = Field(default=32_768, ge=16)
     """Events kept for SSE clients; a client further behind than this is dropped."""
+    sse_flush_s: float = Field(default=0.02, ge=0)
+    """Each SSE client is sent at most one write per this interval (what arrived meanwhile
+    goes in that write): 100 clients cost 100 writes per interval, whatever the rate."""
     sse_ping_s: float = Field(default=15.0, gt=0)
     sse_retry_ms: int = Field(default=2000, ge=0)
     max_body_bytes: int = Field(default=4 * 1024 * 1024, ge=1024)

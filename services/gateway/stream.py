@@ -11,6 +11,7 @@ log holds gets ``event: dropped`` and is disconnected (counted).
 
 from __future__ import annotations
 
+import asyncio
 import json
 import re
 from collections.abc import AsyncIterator
@@ -100,6 +101,8 @@ async def frames(
             if batch:
                 metrics.sse_events.inc(len(batch))
                 yield b"".join(batch)
+                if settings.sse_flush_s:
+                    await asyncio.sleep(settings.sse_flush_s)
                 continue
             if cursor < st.log.next_index:
                 continue  # events of other workers only: read on

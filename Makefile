@@ -1,9 +1,10 @@
 # Two entry points do all set-up on a fresh machine:
-#   make run    - the main job: the whole stack (embedded zenoh router, policy cache, tracker)
-#                 with a simulated demo fleet; Ctrl-C stops everything
+#   make run    - the main job: the whole stack (embedded zenoh router, policy cache, tracker,
+#                 gateway + dashboard on http://127.0.0.1:8000/) with a simulated demo fleet;
+#                 Ctrl-C stops everything
 #   make test   - lint, types and the full test suite (what CI runs)
 # Also: make paper (replay the paper's scenario: table + plot), make bench (offline build),
-# make bench-services (tracker load and kill -9 fail-over through a real router).
+# make bench-services (tracker load, kill -9 fail-over and gateway load through a real router).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -49,6 +50,7 @@ bench: install
 bench-services: install
 	$(BIN)/python bench/tracker_load.py --workers 1000 --rate-hz 2 --burst-workers 400
 	$(BIN)/python bench/tracker_failover.py
+	$(BIN)/python bench/gateway_load.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache .hypothesis

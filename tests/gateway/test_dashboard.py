@@ -23,7 +23,7 @@ from typing import Any
 import httpx
 import pytest
 
-from shared.wire import PoseSample, encode
+from shared.wire import ActiveLayout, PoseSample, encode
 from tests.integration.support import (
     DEFAULT_KEYS,
     LAYOUT,
@@ -71,13 +71,14 @@ class Stack:
     def base_url(self) -> str:
         return f"http://127.0.0.1:{self.http_port}"
 
-    def start_gateway(self, tables_ready: bool = True) -> None:
-        """Start the gateway; wait until it knows the active layout (and its ready tables)."""
+    def start_gateway(self, wait_for: str) -> None:
+        """Start the gateway; wait until it is connected to zenoh (``zenoh``), knows the active
+        layout (``layout``) or also its ready tables (``tables``)."""
         self.procs["gateway"] = start_service(
             "services.gateway", self.endpoint, self.log_dir,
             "--http-host", "127.0.0.1", "--http-port", str(self.http_port),
         )  # fmt: skip
-        self.wait("the gateway to answer", lambda: self._gateway_ready(tables_ready), STARTUP_S)
+        self.wait("the gateway to answer", lambda: self._gateway_ready(wait_for), STARTUP_S)
 
     def kill_gateway(self) -> None:
         proc = self.procs.pop("gateway")
@@ -85,17 +86,20 @@ class Stack:
         proc.popen.wait()
         self.procs["gateway (killed)"] = proc
 
-    def _gateway_ready(self, tables_ready: bool) -> bool:
+    def _gateway_ready(self, wait_for: str) -> bool:
         try:
+            if wait_for == "zenoh":
+                ready = httpx.get(f"{self.base_url}/readyz", timeout=1.0).json()
+                return bool(ready["checks"]["zenoh"])
             active = httpx.get(f"{self.base_url}/api/v1/layouts/active", timeout=1.0)
             if active.status_code != 200:
                 return False
-            if not tables_ready:
+            if wait_for == "layout":
                 return True
             layout_id = active.json()["layout_id"]
             status = httpx.get(f"{self.base_url}/api/v1/layouts/{layout_id}/status", timeout=1.0)
             return status.status_code == 200 and status.json()["state"] == "ready"
-        except httpx.HTTPError:
+        except (httpx.HTTPError, ValueError, KeyError):
             return False
 
     def api(self, path: str) -> Any:
@@ -125,12 +129,14 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     st.procs["router"] = start_router(st.endpoint, log_dir)
     try:
         st.session = client(st.endpoint)
+        # the gateway first: it hears the policy cache announce the layout and its tables
+        st.start_gateway(wait_for="zenoh")
         st.procs["policy_cache"] = start_service(
             "services.policy_cache", st.endpoint, log_dir,
             "--cache-dir", str(base / "cache"), "--layout", str(LAYOUT),
         )  # fmt: skip
         st.procs["tracker"] = start_service("services.tracker", st.endpoint, log_dir)
-        st.start_gateway()
+        st.wait("the tables in the gateway", lambda: st._gateway_ready("tables"), STARTUP_S)
         yield st
     finally:
         if st.session is not None:
@@ -345,7 +351,7 @@ def test_the_page_recovers_when_the_gateway_restarts(stack: Stack, page: Any) ->
     )
     # a restarted gateway learns the active layout at once, its build status only with the
     # policy cache's next announcement: the page keeps the last status it had meanwhile
-    stack.start_gateway(tables_ready=False)
+    stack.start_gateway(wait_for="layout")
     page.wait_for_function(
         "() => document.getElementById('conn-state').dataset.state === 'connected'", timeout=30_000
     )
@@ -393,3 +399,30 @@ def test_screenshot_and_no_overflow(stack: Stack, page: Any, tmp_path: Path) -> 
     finally:
         sim.stop()
         del stack.procs["simulator"]
+
+
+def test_a_new_active_layout_is_drawn_without_a_reload(stack: Stack, page: Any) -> None:
+    small = {
+        "name": "aisle-3", "cell_size_m": 1.0, "origin_m": [0.0, 0.0],
+        "grid": ["....", ".##.", "...."],
+        "goals": [{"id": "north", "cell": [1, 2]}, {"id": "south", "cell": [2, 0]}],
+    }  # fmt: skip
+    stack.session.put(DEFAULT_KEYS.layout("aisle-3"), json.dumps(small).encode())
+    stack.wait(
+        "aisle-3 to be registered",
+        lambda: (s := stack.api("/api/v1/layouts/aisle-3/status")) and s["state"] == "ready",
+    )
+    stack.session.put(DEFAULT_KEYS.layouts_active(), encode(ActiveLayout(layout_id="aisle-3")))
+    page.wait_for_function("() => document.getElementById('layout-name').textContent === 'aisle-3'")
+    assert page.get_attribute("#map", "data-rack-cells") == "2"
+    labels = page.eval_on_selector_all(
+        "#layer-goals .goal-label", "els => els.map(e => e.textContent)"
+    )
+    assert labels == ["north", "south"]
+    legend = page.eval_on_selector_all("#legend [data-goal]", "els => els.map(e => e.dataset.goal)")
+    assert legend == ["north", "south", "unknown", "irrational"]
+    # workers estimated on the old layout are not drawn on the new map
+    assert page.locator('g.marker[data-worker="w2"]').count() == 0
+    page.wait_for_function("() => document.getElementById('build-state').textContent === 'ready'")
+    assert page.evaluate("() => window.__sameDocument") is True
+    assert page.errors == []  # type: ignore[attr-defined]

@@ -168,7 +168,13 @@
       const color = colorOf(goal.id);
       const g = svg("g", { class: "goal", "data-goal-id": goal.id, transform: `translate(${cx} ${cy})` });
       g.append(svg("rect", { class: "goal-cell", x: -0.5, y: -0.5, width: 1, height: 1, fill: color }));
-      const label = svg("text", { class: "goal-label", x: 0, y: 0, "text-anchor": "middle", "dominant-baseline": "central" });
+      // the label sits just north of the cell (south of it on the top row): a worker standing
+      // on the goal never hides it
+      const top = layout.grid.length - 1 - goal.cell[1] === 0;
+      const label = svg("text", {
+        class: "goal-label", x: 0, y: top ? 0.62 : -0.62, "text-anchor": "middle",
+        "dominant-baseline": top ? "hanging" : "alphabetic",
+      });
       label.textContent = goal.id;
       g.append(label);
       el.goals.append(g);
@@ -354,10 +360,10 @@
     if (now_ && !w.irrational) {
       raiseAlert({
         key: `irrational:${w.id}`, kind: "irrational", worker: w.id,
-        title: `${w.id} behaving irrationally`, detail: `P(irrational) ${pct(p)}`,
+        title: w.id, detail: `behaving irrationally · P(irrational) ${pct(p)}`,
       });
     } else if (now_) {
-      updateAlertDetail(`irrational:${w.id}`, `P(irrational) ${pct(p)}`);
+      updateAlertDetail(`irrational:${w.id}`, `behaving irrationally · P(irrational) ${pct(p)}`);
     } else if (w.irrational) {
       resolveAlert(`irrational:${w.id}`);
     }
@@ -369,7 +375,7 @@
     if (stale) {
       raiseAlert({
         key: `stale:${w.id}`, kind: "stale", worker: w.id,
-        title: `${w.id} stale`, detail: staleDetail(w),
+        title: w.id, detail: staleDetail(w),
       });
     } else {
       resolveAlert(`stale:${w.id}`);
@@ -490,6 +496,9 @@
     renderAlerts();
     el.count.textContent = String(state.workers.size);
     el.map.classList.toggle("few", state.workers.size <= 30);
+    const many = state.workers.size > 100; // no movement transitions for large fleets
+    el.map.classList.toggle("many", many);
+    el.list.classList.toggle("many", many);
   }
 
   function renderMarker(w) {
@@ -588,7 +597,7 @@
       line.setAttribute("aria-label", `P(${label})`);
       line.classList.toggle("top", label === ml);
       const fill = line.querySelector(".bar-fill");
-      fill.style.width = `${(p * 100).toFixed(1)}%`;
+      fill.style.transform = `scaleX(${p.toFixed(3)})`;
       fill.style.backgroundColor = colorOf(label);
       line.querySelector(".bar-value").textContent = pct(p);
     });
@@ -808,7 +817,7 @@
     const who = r.worker_id || "unknown worker";
     raiseAlert({
       kind: "rejected", worker: r.worker_id || null,
-      title: `${who}: ${r.code}`, detail: r.message || r.key || "",
+      title: `${who} · ${r.code}`, detail: r.message || r.key || "",
     });
   }
 
@@ -817,7 +826,7 @@
     removeWorker(x.worker_id);
     raiseAlert({
       kind: "expired", worker: null,
-      title: `${x.worker_id} expired`, detail: `${reason}, last seq ${x.last_seq ?? "?"}`,
+      title: x.worker_id, detail: `track ended: ${reason}, last seq ${x.last_seq ?? "?"}`,
     });
     describeMap();
   }

@@ -20,7 +20,7 @@ from services.gateway.state import GatewayState
 from services.process import parent_gone
 from services.session import open_session
 from shared.keys import KeySpace
-from shared.wire import ActiveLayout, PolicyStatus, ServiceStats, WireError, decode, encode
+from shared.wire import ActiveLayout, ServiceStats, WireError, decode, encode
 
 log = logging.getLogger("aislesight.gateway")
 SERVICE = "gateway"
@@ -67,6 +67,7 @@ class Ingest:
         self.session: zenoh.Session | None = None
         self.stop = threading.Event()
         self.ready = threading.Event()  # the session is open and subscriptions declared
+        self.parent_gone = False
         self.thread = threading.Thread(target=self._run, name="zenoh-ingest", daemon=True)
 
     # --- life cycle ---------------------------------------------------------------------
@@ -187,7 +188,11 @@ class Ingest:
                     self.state.on_status(reply.ok.payload.to_bytes())
             found = self.get(self.keys.layouts_active(), 2.0)
             if found is not None and found[0]:
-                self.state.set_active(decode(ActiveLayout, found[1]).layout_id)
+                active = self.state.set_active(decode(ActiveLayout, found[1]).layout_id)
+                if self.state.layout_status(active) is None:
+                    status = self.get(self.keys.policy_status(active), 2.0)
+                    if status is not None and status[0]:
+                        self.state.on_status(status[1])
         except (WireError, zenoh.ZError) as exc:
             log.warning("could not read the current layouts: %s", exc)
         self.notify()
@@ -202,8 +207,6 @@ class Ingest:
             log.info("parent process is gone; stopping")
             self.parent_gone = True
             self.stop.set()
-
-    parent_gone = False
 
     def _publish_stats(self, s: zenoh.Session) -> None:
         counters = dict(self.state.counters)
@@ -249,11 +252,3 @@ class Ingest:
         parsed = service_of(self.keys, str(sample.key_expr))
         if parsed is not None:
             self.state.on_service_token(*parsed, alive=sample.kind == zenoh.SampleKind.PUT)
-
-
-def status_of(payload: bytes) -> PolicyStatus | None:
-    """A status payload, or ``None``."""
-    try:
-        return decode(PolicyStatus, payload)
-    except WireError:
-        return None

@@ -4,18 +4,29 @@ logging, the app, uvicorn; SIGINT/SIGTERM stop it (open SSE streams are closed a
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 
 import uvicorn
 
 from services.gateway.app import create_app
 from services.gateway.settings import load_settings
-from services.process import configure_logging
+from services.process import configure_logging, stop_on_signals
 
 log = logging.getLogger("aislesight.gateway")
 SWITCH_INTERVAL_S = 0.001
+
+
+class QuietServer(uvicorn.Server):
+    """uvicorn without its own signal handling (it re-raises SIGTERM after shutdown, so the
+    process would exit by the signal): the services' handlers set ``should_exit`` instead."""
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Iterator[None]:
+        yield
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -35,17 +46,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         timeout_graceful_shutdown=max(1, round(settings.graceful_shutdown_s)),
         lifespan="on",
     )
-    server = uvicorn.Server(config)
+    server = QuietServer(config)
+    stop = stop_on_signals()
     ingest = app.state.ctx.ingest
 
-    def watch_parent() -> None:  # the ingest thread sets its stop when the parent is gone
-        ingest.stop.wait()
-        if ingest.parent_gone:
-            server.should_exit = True
+    def watch() -> None:  # SIGINT/SIGTERM, or the parent gone (seen by the ingest thread)
+        while not stop.wait(0.2) and not ingest.parent_gone:
+            pass
+        server.should_exit = True
 
-    import threading
-
-    threading.Thread(target=watch_parent, name="parent-watch", daemon=True).start()
+    threading.Thread(target=watch, name="stop-watch", daemon=True).start()
     log.info("dashboard on http://%s:%d/", settings.http_host, settings.http_port)
     server.run()
     return 0 if server.started else 1

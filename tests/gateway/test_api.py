@@ -323,3 +323,19 @@ def test_the_layout_event_when_a_status_arrives(gw: Stack, tmp_path: Path) -> No
     finally:
         reader.close()
     time.sleep(0)  # nothing else to wait for
+
+
+def test_a_gateway_started_late_knows_the_active_layout_and_its_tables(gw: Stack) -> None:
+    from tests.gateway.support import gateway_ready, start_gateway
+    from tests.integration.support import free_port
+
+    port = free_port()
+    late = start_gateway(gw.endpoint, port, gw.log_dir)
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10) as http:
+            wait_until("the late gateway to be ready", lambda: gateway_ready(http))
+            listing = http.get("/api/v1/layouts").json()
+            assert listing["active"] == LAYOUT_ID
+            assert listing["layouts"][0]["status"]["state"] == "ready"
+    finally:
+        assert late.stop() == 0, late.log()

@@ -19,6 +19,14 @@ left) resumes from its last published estimate. A tracked worker has a livelines
 ``workers/{id}/alive`` token disappears, is expired and reported on ``workers/{id}/expired``.
 When the active layout or its tables change, every track is carried over
 (:mod:`shared.core.carry`): beliefs are kept.
+
+A tracker pinned to a layout (``--layout-id``) publishes all of this under
+``pinned/{layout_id}/`` (:class:`shared.keys.KeySpace`, ``layout_id`` argument), so that
+``workers/*/intent`` carries the active layout's stream only; it also holds the token
+``pinned/{layout_id}/trackers/{instance}``, by which the trackers of the active layout know to
+leave that layout's poses to it. Rejections of poses on keys with no valid worker id go to
+``rejected`` (of the namespace). Every counter is published from the start (0 until it
+happens), with the ``pose_to_estimate`` latency histogram (:mod:`services.tracker.stats`).
 """
 
 from __future__ import annotations

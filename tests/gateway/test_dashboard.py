@@ -381,7 +381,11 @@ def test_screenshot_and_no_overflow(stack: Stack, page: Any, tmp_path: Path) -> 
             "() => document.querySelectorAll('g.marker[data-worker^=\"sim-\"]').length === 3",
             timeout=30_000,
         )
-        time.sleep(6.0)  # trails and a few alerts
+        # w2 stopped walking before the simulator started: it goes stale (10 s), with its age
+        stale = page.wait_for_selector('#alert-list li[data-kind="stale"][data-worker="w2"]')
+        assert "no estimate for" in stale.text_content()
+        assert page.get_attribute('g.marker[data-worker="w2"]', "class").split().count("stale") == 1
+        time.sleep(2.0)  # trails
         for size in (VIEWPORT, {"width": 1920, "height": 1080}):
             page.set_viewport_size(size)
             time.sleep(0.5)

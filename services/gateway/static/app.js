@@ -515,7 +515,8 @@
       body.append(svg("circle", { class: "halo", r: 0.62 }));
       body.append(svg("path", { class: "heading", d: "M 0.7 0 L 0.12 -0.3 L 0.12 0.3 Z" }));
       body.append(svg("circle", { class: "dot", r: 0.3 }));
-      const label = svg("text", { class: "marker-label", x: 0, y: -0.78, "text-anchor": "middle" });
+      // below the marker: goal labels sit above their cells
+      const label = svg("text", { class: "marker-label", x: 0, y: 0.72, "text-anchor": "middle", "dominant-baseline": "hanging" });
       label.textContent = w.id;
       body.append(label);
       w.marker.append(body);
@@ -628,12 +629,25 @@
     return w.id.toLowerCase().includes(q) || String(w.est && w.est.most_likely).toLowerCase().includes(q);
   }
 
+  // The list holds still while the pointer or the keyboard focus is in it (rows do not jump
+  // away from under a click or a focused row); a new sort or filter reorders it at once.
+  let listHeld = false;
+  let forceOrder = false;
+
   function orderList() {
     listOrderDirty = false;
     lastSortAt = now();
     const q = el.filter.value.trim().toLowerCase();
     const ws = [...state.workers.values()].filter((w) => w.est);
-    ws.sort(sortKey(el.sort.value));
+    const hold = !forceOrder && (listHeld || el.list.contains(document.activeElement));
+    forceOrder = false;
+    if (hold) {
+      const pos = new Map([...el.list.children].map((row, i) => [row, i]));
+      const at = (w) => (pos.has(w.row) ? pos.get(w.row) : Infinity);
+      ws.sort((a, b) => at(a) - at(b)); // new workers go to the end meanwhile
+    } else {
+      ws.sort(sortKey(el.sort.value));
+    }
     const shown = [];
     for (const w of ws) {
       if (!w.row) renderRow(w);
@@ -660,7 +674,7 @@
     }
     const w = state.selected && state.workers.get(state.selected);
     if (w && w.row && fromMap) {
-      if (w.row.hidden) { el.filter.value = ""; listOrderDirty = true; }
+      if (w.row.hidden) { el.filter.value = ""; forceOrder = true; orderList(); }
       w.row.scrollIntoView({ block: "nearest" });
       w.row.focus({ preventScroll: true });
     }
@@ -874,8 +888,14 @@
   // ---------------------------------------------------------------- start
 
   const pageStart = now();
-  el.filter.addEventListener("input", () => { listOrderDirty = true; scheduleFrame(); });
-  el.sort.addEventListener("change", () => { listOrderDirty = true; scheduleFrame(); });
+  const reorder = () => { listOrderDirty = true; forceOrder = true; scheduleFrame(); };
+  el.filter.addEventListener("input", reorder);
+  el.sort.addEventListener("change", reorder);
+  el.list.addEventListener("pointerenter", () => { listHeld = true; });
+  el.list.addEventListener("pointerleave", () => { listHeld = false; listOrderDirty = true; scheduleFrame(); });
+  el.list.addEventListener("focusout", (ev) => {
+    if (!el.list.contains(ev.relatedTarget)) { listOrderDirty = true; scheduleFrame(); }
+  });
   if (window.ResizeObserver) new ResizeObserver(rescale).observe(el.mapWrap);
   else window.addEventListener("resize", rescale);
   setInterval(tick, 1000);

@@ -349,9 +349,8 @@ def test_the_page_recovers_when_the_gateway_restarts(stack: Stack, page: Any) ->
     page.wait_for_function(
         "() => document.getElementById('conn-state').dataset.state === 'reconnecting'"
     )
-    # a restarted gateway learns the active layout at once, its build status only with the
-    # policy cache's next announcement: the page keeps the last status it had meanwhile
-    stack.start_gateway(wait_for="layout")
+    # the new gateway asks the policy cache for the active layout and its tables' status
+    stack.start_gateway(wait_for="tables")
     page.wait_for_function(
         "() => document.getElementById('conn-state').dataset.state === 'connected'", timeout=30_000
     )

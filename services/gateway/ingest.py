@@ -180,9 +180,15 @@ class Ingest:
                 sub.undeclare()
 
     def _initial_queries(self) -> None:
-        """What was announced before this gateway started: statuses and the active layout."""
+        """What was announced before this gateway started: statuses, the active layout, and
+        every tracked worker's latest resumable estimate (what the trackers answer to
+        ``get workers/*/intent``; later estimates that arrived meanwhile win by ``seq``)."""
         assert self.session is not None
         try:
+            now = time.monotonic()
+            for reply in self.session.get(self.keys.all_intents(), timeout=2.0):
+                if reply.ok is not None:
+                    self.state.on_intent(reply.ok.payload.to_bytes(), now)
             for reply in self.session.get(self.keys.all_policy_status(), timeout=2.0):
                 if reply.ok is not None:
                     self.state.on_status(reply.ok.payload.to_bytes())

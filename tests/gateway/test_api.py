@@ -339,3 +339,21 @@ def test_a_gateway_started_late_knows_the_active_layout_and_its_tables(gw: Stack
             assert listing["layouts"][0]["status"]["state"] == "ready"
     finally:
         assert late.stop() == 0, late.log()
+
+
+def test_a_gateway_started_late_knows_the_tracked_workers(
+    gw: Stack, walked: list[dict[str, Any]]
+) -> None:
+    from tests.gateway.support import gateway_ready, start_gateway
+    from tests.integration.support import free_port
+
+    port = free_port()
+    late = start_gateway(gw.endpoint, port, gw.log_dir)
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10) as http:
+            wait_until("the late gateway to be ready", lambda: gateway_ready(http))
+            late_view = http.get("/api/v1/workers/api-2")
+            assert late_view.status_code == 200
+            assert late_view.json() == gw.http.get("/api/v1/workers/api-2").json()
+    finally:
+        assert late.stop() == 0, late.log()

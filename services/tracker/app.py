@@ -124,7 +124,6 @@ class TrackerService:
         self.others: dict[str, WorkerBuffer] = {}
         self.acquiring: dict[str, float] = {}
         self.resumed: set[str] = set()  # resumed since the last tables arrived
-        self.pools: dict[str, set[str]] = {}  # live tracker instances of every pool
         self.pinned: dict[str, set[str]] = {}  # live pinned tracker instances of every layout
         self.prefill_due = False  # ask the live trackers again before the next take-over
         self.held: deque[Held] = deque()
@@ -456,11 +455,6 @@ class TrackerService:
         if parsed is None:
             return
         pool, instance = parsed
-        members = self.pools.setdefault(pool, set())
-        if sample.kind == zenoh.SampleKind.PUT:
-            members.add(instance)
-        else:
-            members.discard(instance)
         if pool != self.settings.pool:
             return
         m = self.membership

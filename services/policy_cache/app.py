@@ -99,6 +99,7 @@ class PolicyCacheService:
         self.refused: dict[str, str] = {}
         self._status: dict[str, PolicyStatus] = {}
         self._status_lock = threading.Lock()
+        self._all_status = zenoh.KeyExpr(settings.keys.all_policy_status())
         self._builds: queue.Queue[str] = queue.Queue()
 
     # --- status -------------------------------------------------------------------------
@@ -222,10 +223,23 @@ class PolicyCacheService:
                     query.reply(key, encode(status), encoding=JSON)
                 return
             policy_of = self.keys.policy_of(key)
+            if policy_of is None and query.key_expr.intersects(self._all_status):
+                self._answer_statuses(query)
+                return
             if policy_of is None:
                 self._error(query, "bad_key", f"query a concrete key, not {key!r}")
                 return
             self._answer_policy(query, key, policy_of)
+
+    def _answer_statuses(self, query: zenoh.Query) -> None:
+        """A wildcard selector over ``policy/*/status``: one reply per layout it names (none
+        when it names none), each on the layout's concrete status key."""
+        with self._status_lock:
+            statuses = list(self._status.values())
+        for status in statuses:
+            key = self.keys.policy_status(status.layout_id)
+            if query.key_expr.intersects(zenoh.KeyExpr(key)):
+                query.reply(key, encode(status), encoding=JSON)
 
     def _answer_layout(self, query: zenoh.Query, key: str, layout_id: str) -> None:
         if layout_id == ACTIVE:

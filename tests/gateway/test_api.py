@@ -325,6 +325,14 @@ def test_the_layout_event_when_a_status_arrives(gw: Stack, tmp_path: Path) -> No
     time.sleep(0)  # nothing else to wait for
 
 
+def test_a_wildcard_status_query_answers_every_layout(gw: Stack) -> None:
+    replies = [r.ok for r in gw.session.get(K.all_policy_status(), timeout=2.0) if r.ok]
+    keys = {str(r.key_expr) for r in replies}
+    assert K.policy_status(LAYOUT_ID) in keys
+    assert keys == {K.policy_status(e["layout_id"])
+                    for e in gw.http.get("/api/v1/layouts").json()["layouts"]}  # fmt: skip
+
+
 def test_a_gateway_started_late_knows_the_active_layout_and_its_tables(gw: Stack) -> None:
     from tests.gateway.support import gateway_ready, start_gateway
     from tests.integration.support import free_port
@@ -336,7 +344,8 @@ def test_a_gateway_started_late_knows_the_active_layout_and_its_tables(gw: Stack
             wait_until("the late gateway to be ready", lambda: gateway_ready(http))
             listing = http.get("/api/v1/layouts").json()
             assert listing["active"] == LAYOUT_ID
-            assert listing["layouts"][0]["status"]["state"] == "ready"
+            assert listing == gw.http.get("/api/v1/layouts").json()  # every layout, not just one
+            assert len(listing["layouts"]) >= 3  # registered by the tests above
     finally:
         assert late.stop() == 0, late.log()
 

@@ -73,6 +73,7 @@ class StackStatus:
         layout_id: The active layout (``None``: not known yet).
         layout: Its build status (``None``: not known yet).
         unreadable: Messages that could not be decoded (and were ignored).
+        restarts: ``(child, restarts)`` of the children ``up`` restarted so far.
     """
 
     workers: int = 0
@@ -82,6 +83,7 @@ class StackStatus:
     layout_id: str | None = None
     layout: PolicyStatus | None = None
     unreadable: int = 0
+    restarts: tuple[tuple[str, int], ...] = ()
 
 
 def summarise(
@@ -140,6 +142,9 @@ def format_status(clock: str, status: StackStatus) -> str:
         reason, top = status.top_rejection
         parts.append(f"rejections {status.rejections_per_s:.1f}/s ({reason} {top:.1f})")
     parts.append(format_layout(status.layout_id, status.layout))
+    restarted = [f"{name} {n}" for name, n in status.restarts if n]
+    if restarted:
+        parts.append(f"restarts {', '.join(restarted)}")
     if status.unreadable:
         parts.append(f"{status.unreadable} unreadable messages ignored")
     return " · ".join(parts)

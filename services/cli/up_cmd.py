@@ -12,6 +12,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -159,7 +160,8 @@ def serve(children: Children, watch: StackWatch | None, period_s: float, stop: A
             print(failure, file=sys.stderr, flush=True)
             return 1
         if watch is not None and time.monotonic() >= next_status:
-            print(format_status(time.strftime("%H:%M:%S"), watch.status()), flush=True)
+            status = replace(watch.status(), restarts=tuple(children.restarts().items()))
+            print(format_status(time.strftime("%H:%M:%S"), status), flush=True)
             next_status += period_s
         stop.wait(SUPERVISE_PERIOD_S)  # supervision period, not synchronisation
     return 0

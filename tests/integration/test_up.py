@@ -232,7 +232,7 @@ def test_a_killed_tracker_is_restarted_and_serves_again(tmp_path: Path) -> None:
                     ln.startswith("[")
                     and " 3 workers tracked · " in ln
                     and " - estimates/s" not in ln
-                    and ln.endswith("layout paper-20x20 ready")
+                    and ln.endswith("layout paper-20x20 ready · restarts tracker-1 1")
                 ),
                 timeout_s=TIMEOUT_S,
             )

@@ -63,9 +63,9 @@ def test_format_shows_the_layout_state() -> None:
     )
     failed = StackStatus(layout_id="L", layout=PolicyStatus(layout_id="L", state="failed"))
     assert format_status("t", failed).endswith("layout L failed")
-    unknown = StackStatus(layout_id="L", unreadable=2)
+    unknown = StackStatus(layout_id="L", unreadable=2, restarts=(("tracker-1", 2), ("x", 0)))
     assert format_status("t", unknown).endswith(
-        "layout L (status not known yet) · 2 unreadable messages ignored"
+        "layout L (status not known yet) · restarts tracker-1 2 · 2 unreadable messages ignored"
     )
 
 

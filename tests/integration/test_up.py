@@ -38,7 +38,6 @@ from tests.integration.support import (
 
 K = KeySpace()
 LAYOUT = ROOT / "examples" / "paper" / "layout.json"
-HAS_GATEWAY = (ROOT / "services" / "gateway" / "__main__.py").exists()
 
 
 def alive(pid: int) -> bool:
@@ -57,7 +56,7 @@ def alive(pid: int) -> bool:
 class Up:
     """A running ``aislesight up`` and the lines of its stdout."""
 
-    def __init__(self, tmp_path: Path, *extra: str, gateway: bool = HAS_GATEWAY) -> None:
+    def __init__(self, tmp_path: Path, *extra: str, gateway: bool = True) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.http_port = free_port()
         cmd = [sys.executable, "-m", "services.cli", "up", "--zenoh-listen", self.endpoint,
@@ -111,7 +110,7 @@ def running_up(tmp_path: Path, *extra: str, workers: int = 2) -> Iterator[Up]:
     try:
         up.wait_line("up's banner", lambda ln: ln.startswith("publish poses on"))
         assert {"policy_cache", "simulator"} <= set(up.started())
-        assert ("gateway" in up.started()) == HAS_GATEWAY
+        assert "gateway" in up.started()
         assert any(K.all_intents() in ln for ln in up.lines())
         assert any(K.all_rejected() in ln for ln in up.lines())
         session = client(up.endpoint)
@@ -272,7 +271,6 @@ def test_a_child_that_cannot_start_stops_up(tmp_path: Path) -> None:
     assert not any(alive(pid) for pid in pids)
 
 
-@pytest.mark.skipif(not HAS_GATEWAY, reason="no services/gateway in this checkout")
 def test_up_starts_the_gateway(tmp_path: Path) -> None:
     up = Up(tmp_path, "--no-demo")
     try:

@@ -46,7 +46,11 @@ from dataclasses import dataclass
 DEFAULT_ROOT = "aislesight"
 ACTIVE = "active"
 PINNED = "pinned"
-_ID = re.compile(r"[A-Za-z0-9_.:@+=~-]{1,128}")
+ID_PATTERN = r"^[A-Za-z0-9_.:+=~-][A-Za-z0-9_.:@+=~-]{0,127}$"
+"""What an id is: 1 to 128 of ``A-Z a-z 0-9 _ . : @ + = ~ -``, not starting with ``@`` (zenoh
+keeps a chunk that starts with ``@`` verbatim: no wildcard matches it, so nobody subscribed to
+``workers/*/pose`` would see ``workers/@x/pose``)."""
+_ID = re.compile(ID_PATTERN[1:-1])
 
 
 def valid_id(value: str) -> bool:
@@ -58,7 +62,8 @@ def check_id(value: str, what: str = "id") -> str:
     """Return ``value`` if it is a valid id, else raise ``ValueError`` naming ``what``."""
     if not isinstance(value, str) or not valid_id(value):
         raise ValueError(
-            f"{what} {value!r} is not a valid key chunk (1-128 of A-Z a-z 0-9 _ . : @ + = ~ -)"
+            f"{what} {value!r} is not a valid key chunk (1-128 of A-Z a-z 0-9 _ . : @ + = ~ -, "
+            "not starting with @)"
         )
     return value
 
@@ -294,6 +299,21 @@ class KeySpace:
     def all_services(self, service: str | None = None) -> str:
         """Liveliness tokens of every instance (of one service, or of all)."""
         return self._k("services", "*" if service is None else check_id(service, "service"), "*")
+
+    def all_service_stats(self) -> str:
+        """Every service instance's counters (a wildcard expression)."""
+        return self.all_services() + "/stats"
+
+    def service_of(self, key: str) -> tuple[str, str] | None:
+        """``(service, instance)`` of a ``services/{service}/{instance}`` token key, or
+        ``None``."""
+        head = f"{self.root}/services/"
+        if not key.startswith(head):
+            return None
+        parts = key[len(head) :].split("/")
+        if len(parts) != 2 or not all(map(valid_id, parts)):
+            return None
+        return parts[0], parts[1]
 
     def _single_chunk(self, key: str, head: str, tail: str) -> str | None:
         prefix = f"{self.root}/{head}"

@@ -266,7 +266,5 @@ class StackWatch:
 
 
 def all_stats(keys: KeySpace) -> str:
-    """Every service instance's stats key (a wildcard expression), with the ``stats`` chunk
-    spelled where :meth:`KeySpace.service_stats` spells it."""
-    suffix = keys.service_stats("s", "i").removeprefix(keys.service("s", "i"))
-    return keys.all_services() + suffix
+    """Every service instance's stats key (a wildcard expression)."""
+    return keys.all_service_stats()

@@ -29,7 +29,7 @@ from services.gateway.models import (
 from services.gateway.security import READ, WRITE, ApiKeys
 from services.gateway.settings import GatewaySettings
 from services.gateway.state import GatewayState, WorkerEntry
-from shared.keys import ACTIVE, check_id
+from shared.keys import ACTIVE, ID_PATTERN, check_id
 from shared.layout_file import LayoutDoc, layout_from_doc
 from shared.wire import (
     ActiveLayout,
@@ -41,7 +41,6 @@ from shared.wire import (
     encode,
 )
 
-ID_PATTERN = r"^[A-Za-z0-9_.:@+=~-]{1,128}$"
 JSON = "application/json"
 WorkerId = Annotated[str, Path(pattern=ID_PATTERN, description="a worker id")]
 LayoutId = Annotated[str, Path(pattern=ID_PATTERN, description="a layout id")]

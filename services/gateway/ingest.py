@@ -19,7 +19,6 @@ from services.gateway.settings import GatewaySettings
 from services.gateway.state import GatewayState
 from services.process import parent_gone
 from services.session import open_session
-from shared.keys import KeySpace
 from shared.wire import ActiveLayout, ServiceStats, WireError, decode, encode
 
 log = logging.getLogger("aislesight.gateway")
@@ -28,15 +27,6 @@ JSON = "application/json"
 BATCH = 512
 IDLE_WAIT_S = 0.001
 HOUSEKEEPING_S = 0.5
-
-
-def service_of(keys: KeySpace, key: str) -> tuple[str, str] | None:
-    """``(service, instance)`` of a ``services/{service}/{instance}`` token key."""
-    head = f"{keys.root}/services/"
-    if not key.startswith(head):
-        return None
-    parts = key[len(head) :].split("/")
-    return (parts[0], parts[1]) if len(parts) == 2 else None
 
 
 class Ingest:
@@ -128,16 +118,15 @@ class Ingest:
     def _serve(self, s: zenoh.Session) -> None:
         keys, st = self.keys, self.state
         fifo = zenoh.handlers.FifoChannel
-        site_rejected = keys.rejected() if hasattr(keys, "rejected") else f"{keys.root}/rejected"
         subs: list[tuple[Any, Callable[[zenoh.Sample], None]]] = [
             (s.declare_subscriber(keys.all_intents(), fifo(16384)), self._on_intent),
             (s.declare_subscriber(keys.all_rejected(), fifo(4096)), self._on_rejected),
-            (s.declare_subscriber(site_rejected, fifo(1024)), self._on_site_rejected),
+            (s.declare_subscriber(keys.rejected(), fifo(1024)), self._on_site_rejected),
             (s.declare_subscriber(keys.all_expired(), fifo(4096)), self._on_expired),
             (s.declare_subscriber(keys.all_policy_status(), fifo(1024)), self._on_status),
             (s.declare_subscriber(keys.layouts_active(), fifo(256)), self._on_active),
             (
-                s.declare_subscriber(keys.all_services() + "/stats", fifo(1024)),
+                s.declare_subscriber(keys.all_service_stats(), fifo(1024)),
                 self._on_stats,
             ),
             (
@@ -255,6 +244,6 @@ class Ingest:
             self.state.on_stats(sample.payload.to_bytes(), time.monotonic())
 
     def _on_service(self, sample: zenoh.Sample) -> None:
-        parsed = service_of(self.keys, str(sample.key_expr))
+        parsed = self.keys.service_of(str(sample.key_expr))
         if parsed is not None:
             self.state.on_service_token(*parsed, alive=sample.kind == zenoh.SampleKind.PUT)

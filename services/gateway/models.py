@@ -7,6 +7,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from shared.keys import ID_PATTERN
 from shared.layout_file import LayoutDoc
 from shared.wire import IntentEstimate, PolicyStatus, ServiceStats
 
@@ -153,7 +154,7 @@ class LayoutRegistration(LayoutDoc):
     """Body of ``POST /api/v1/layouts``: a layout document (``docs/layout.schema.json``)
     whose ``name`` is its id unless the request names another."""
 
-    name: str = Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.:@+=~-]+$")
+    name: str = Field(min_length=1, max_length=128, pattern=ID_PATTERN)
 
 
 class ActiveRequest(BaseModel):
@@ -162,7 +163,7 @@ class ActiveRequest(BaseModel):
     model_config = ConfigDict(
         frozen=True, extra="forbid", json_schema_extra={"examples": [{"layout_id": "paper-20x20"}]}
     )
-    layout_id: str = Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.:@+=~-]+$")
+    layout_id: str = Field(min_length=1, max_length=128, pattern=ID_PATTERN)
 
 
 class ServiceInstance(BaseModel):

@@ -20,13 +20,14 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query
 from fastapi.sse import EventSourceResponse, format_sse_event
 
-from services.gateway.api import ID_PATTERN, Context
+from services.gateway.api import Context
 from services.gateway.errors import responses
 from services.gateway.events import Behind, Notifier
 from services.gateway.metrics import GatewayMetrics
 from services.gateway.security import READ
+from shared.keys import ID_PATTERN
 
-LAST_ID = re.compile(r"^([A-Za-z0-9_.:@+=~-]{1,128}):([0-9]{1,18})$")
+LAST_ID = re.compile(r"^(.{1,128}):([0-9]{1,18})$")  # the id part is checked by resume_index
 READ_LIMIT = 4096
 
 

@@ -110,3 +110,22 @@ def test_the_pool_name_rule() -> None:
     assert pool_name("aisle-7") == "layout-aisle-7"
     with pytest.raises(ValueError):
         pool_name("a/b")
+
+
+def test_an_id_may_not_start_with_at_since_no_wildcard_would_match_it() -> None:
+    import zenoh
+
+    from shared.keys import check_id, valid_id
+
+    assert not zenoh.KeyExpr("a/*/b").intersects(zenoh.KeyExpr("a/@x/b"))  # the reason
+    assert not valid_id("@x") and valid_id("x@y") and valid_id("x@")
+    with pytest.raises(ValueError, match="not starting with @"):
+        check_id("@w1", "worker id")
+
+
+def test_service_stats_and_service_tokens_are_spelled_and_parsed_here() -> None:
+    keys = KeySpace(root_for("dc-1"))
+    assert keys.all_service_stats() == "site/dc-1/aislesight/services/*/*/stats"
+    assert keys.service_of(keys.service("tracker", "t-1")) == ("tracker", "t-1")
+    assert keys.service_of(keys.service_stats("tracker", "t-1")) is None
+    assert keys.service_of("aislesight/services/tracker/t-1") is None  # another root

@@ -29,6 +29,54 @@ from shared.estimate_record import estimate_record
 SCHEMA_VERSION = 1
 _CONFIG = ConfigDict(extra="ignore", frozen=True, allow_inf_nan=False)
 
+
+def _with_example(example: dict[str, Any]) -> ConfigDict:
+    """The wire config plus an example (shown in the gateway's OpenAPI document)."""
+    return ConfigDict(
+        extra="ignore", frozen=True, allow_inf_nan=False, json_schema_extra={"examples": [example]}
+    )
+
+
+_PROBS = {"G1": 0.02, "G2": 0.21, "G3": 0.21, "unknown": 0.55, "irrational": 0.01}
+EXAMPLES: dict[str, dict[str, Any]] = {
+    "IntentEstimate": {
+        "schema_version": 1, "worker_id": "w1", "layout_id": "paper-20x20", "seq": 4,
+        "step": 4, "t_s": 2.0, "detected_t_s": 3.0, "cell": [5, 5], "heading": 0,
+        "next_cell": [6, 5], "next_heading": 0, "action": "right",
+        "observation": {"G1": 0.41, "G2": 1.0, "G3": 1.0},
+        "consistent": {"G1": False, "G2": True, "G3": True},
+        "probabilities": _PROBS, "most_likely": "unknown", "phi": 0.93,
+        "track": {"delta": list(_PROBS.values()), "recent": [[0.5, 1.0, 1.0]], "step": 4,
+                  "motion": {"cell": [6, 5], "heading": 0, "since_t_s": 3.0, "last_t_s": 3.0,
+                             "last_x_m": 6.5, "last_y_m": 5.5, "ref_x_m": 6.5,
+                             "ref_y_m": 5.5},
+                  "resumable": True},
+    },
+    "Rejection": {
+        "schema_version": 1, "worker_id": "w2", "t_s": 5.1, "code": "off_map",
+        "message": "pose (100.000, 5.500) m is off the map (cell (100, 5) outside 20x20)",
+        "key": "aislesight/workers/w2/pose",
+    },
+    "WorkerExpired": {
+        "schema_version": 1, "worker_id": "w7", "reason": "timeout", "idle_s": 30.4,
+        "last_t_s": 1718000123.5, "last_seq": 211, "instance": "host-4242",
+    },
+    "ActiveLayout": {"schema_version": 1, "layout_id": "paper-20x20", "instance": "host-17"},
+    "PolicyStatus": {
+        "schema_version": 1, "layout_id": "paper-20x20", "state": "ready", "phase": "done",
+        "progress": 1.0, "key": "3f0c", "cached": True, "nbytes": 62189, "build_s": 0.004,
+        "message": "",
+    },
+    "ErrorReply": {"schema_version": 1, "code": "building",
+                   "message": "tables of layout 'tiny' are being built"},
+    "ServiceStats": {
+        "schema_version": 1, "service": "tracker", "instance": "host-4242",
+        "counters": {"poses_received": 76, "poses_accepted": 72, "intents_published": 70},
+        "histograms": {"pose_to_estimate": {"buckets_s": [0.001, 0.01], "counts": [60, 9, 1],
+                                            "sum_s": 0.09, "count": 70}},
+    },
+}  # fmt: skip
+
 M = TypeVar("M", bound=BaseModel)
 
 
@@ -104,7 +152,7 @@ class IntentEstimate(BaseModel):
     """One HMM step of one worker: every field of ``aislesight replay``'s record, plus identity,
     a per-worker sequence number and the resumable state."""
 
-    model_config = _CONFIG
+    model_config = _with_example(EXAMPLES["IntentEstimate"])
     schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     worker_id: str
     layout_id: str
@@ -130,7 +178,7 @@ class Rejection(BaseModel):
     the input arrived on). ``worker_id`` is ``None`` when that key names no valid worker (a
     pose on a bad key, a refused request to the policy cache)."""
 
-    model_config = _CONFIG
+    model_config = _with_example(EXAMPLES["Rejection"])
     schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     worker_id: str | None
     t_s: float | None = None
@@ -161,7 +209,7 @@ class WorkerExpired(BaseModel):
     (the worker's ``alive`` liveliness token disappeared).
     """
 
-    model_config = _CONFIG
+    model_config = _with_example(EXAMPLES["WorkerExpired"])
     schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     worker_id: str
     reason: Literal["timeout", "gone"]
@@ -178,7 +226,7 @@ class ActiveLayout(BaseModel):
     ``None``) on requests: followers act on announcements only.
     """
 
-    model_config = _CONFIG
+    model_config = _with_example(EXAMPLES["ActiveLayout"])
     schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     layout_id: str
     instance: str | None = None
@@ -190,7 +238,7 @@ class PolicyStatus(BaseModel):
     ``progress`` is the fraction of the current ``phase`` done, in ``[0, 1]``.
     """
 
-    model_config = _CONFIG
+    model_config = _with_example(EXAMPLES["PolicyStatus"])
     schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     layout_id: str
     state: Literal["building", "ready", "failed"]
@@ -206,7 +254,7 @@ class PolicyStatus(BaseModel):
 class ErrorReply(BaseModel):
     """Payload of an error reply to a query (``code``: ``building``, ``unknown_layout``, ...)."""
 
-    model_config = _CONFIG
+    model_config = _with_example(EXAMPLES["ErrorReply"])
     schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     code: str
     message: str
@@ -232,7 +280,7 @@ class ServiceStats(BaseModel):
     """Counters of one service instance (drops and rejections included), every one present
     from the start (0 until it happens), and latency histograms by name."""
 
-    model_config = _CONFIG
+    model_config = _with_example(EXAMPLES["ServiceStats"])
     schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     service: str
     instance: str

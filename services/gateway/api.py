@@ -16,6 +16,7 @@ from services.gateway.errors import ApiError, responses
 from services.gateway.ingest import Ingest
 from services.gateway.models import (
     ActiveRequest,
+    LayoutDocument,
     LayoutEntry,
     LayoutList,
     LayoutRegistration,
@@ -30,7 +31,7 @@ from services.gateway.security import READ, WRITE, ApiKeys
 from services.gateway.settings import GatewaySettings
 from services.gateway.state import GatewayState, WorkerEntry
 from shared.keys import ACTIVE, ID_PATTERN, check_id
-from shared.layout_file import LayoutDoc, layout_from_doc
+from shared.layout_file import layout_from_doc
 from shared.wire import (
     ActiveLayout,
     ErrorReply,
@@ -205,7 +206,7 @@ def build_router(ctx: Context) -> APIRouter:
         return ActiveLayout(layout_id=body.layout_id)
 
     @router.get(
-        "/layouts/{layout_id}", response_model=LayoutDoc, dependencies=read, tags=["layouts"],
+        "/layouts/{layout_id}", response_model=LayoutDocument, dependencies=read, tags=["layouts"],
         responses=responses(401, 404, 422, 502, 503), summary="A registered layout document",
     )  # fmt: skip
     async def get_layout(layout_id: LayoutId) -> Response:

@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from shared.keys import ID_PATTERN
 from shared.layout_file import LayoutDoc
-from shared.wire import IntentEstimate, PolicyStatus, ServiceStats
+from shared.wire import EXAMPLES, IntentEstimate, PolicyStatus, ServiceStats
 
 _PROBS = {"G1": 0.02, "G2": 0.9, "G3": 0.03, "unknown": 0.04, "irrational": 0.01}
 
@@ -97,7 +97,7 @@ class WorkerPage(BaseModel):
 class WorkerHistory(BaseModel):
     """The last estimates of one worker, oldest first (as the tracker published them)."""
 
-    model_config = ConfigDict(frozen=True)
+    model_config = _config({"worker_id": "w1", "estimates": [EXAMPLES["IntentEstimate"]]})
     worker_id: str
     estimates: list[IntentEstimate]
 
@@ -122,7 +122,10 @@ class LayoutEntry(BaseModel):
 class LayoutList(BaseModel):
     """``GET /api/v1/layouts``."""
 
-    model_config = ConfigDict(frozen=True)
+    model_config = _config(
+        {"active": "paper-20x20", "layouts": [{"layout_id": "paper-20x20", "active": True,
+                                               "status": EXAMPLES["PolicyStatus"]}]}
+    )  # fmt: skip
     active: str | None
     layouts: list[LayoutEntry]
 
@@ -148,6 +151,22 @@ class Registered(BaseModel):
     )  # fmt: skip
     layout_id: str
     status: PolicyStatus | None
+
+
+class LayoutDocument(LayoutDoc):
+    """A registered layout document (``docs/layout.schema.json``), as the policy cache holds
+    it."""
+
+    model_config = ConfigDict(
+        extra="ignore",
+        frozen=True,
+        json_schema_extra={"examples": [{
+            "name": "aisle-3", "cell_size_m": 1.0, "origin_m": [0.0, 0.0],
+            "grid": ["....", ".##.", "...."],
+            "goals": [{"id": "north", "cell": [1, 2]}, {"id": "south", "cell": [2, 0]}],
+            "model": {"gamma": 0.999, "eps_r": 3.0, "fov_deg": 120},
+        }]},
+    )  # fmt: skip
 
 
 class LayoutRegistration(LayoutDoc):
@@ -183,5 +202,8 @@ class ServiceInstance(BaseModel):
 class ServiceList(BaseModel):
     """``GET /api/v1/services``."""
 
-    model_config = ConfigDict(frozen=True)
+    model_config = _config(
+        {"services": [{"service": "tracker", "instance": "host-4242", "stats_age_s": 1.2,
+                       "stats": EXAMPLES["ServiceStats"]}]}
+    )  # fmt: skip
     services: list[ServiceInstance]

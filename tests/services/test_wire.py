@@ -202,3 +202,12 @@ def test_other_messages_round_trip() -> None:
         decode(PolicyStatus, b'{"layout_id": "a", "state": "sleeping"}')
     with pytest.raises(ValidationError):
         PolicyStatus(layout_id="a", state="building", progress=1.5)
+
+
+def test_every_wire_example_is_a_valid_message() -> None:
+    from shared import wire
+
+    for name, example in wire.EXAMPLES.items():
+        model = getattr(wire, name)
+        assert model.model_validate(example).model_dump(mode="json")["schema_version"] == 1
+        assert model.model_json_schema()["examples"] == [example]

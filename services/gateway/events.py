@@ -37,9 +37,15 @@ class Event:
 
 
 def sse_frame(event: str, data: bytes, event_id: str | None = None) -> bytes:
-    """One SSE frame of JSON ``data`` (FastAPI's own encoder: a payload with line breaks
-    becomes several ``data:`` lines, which a client joins back)."""
-    return format_sse_event(data_str=data.decode("utf-8", "replace"), event=event, id=event_id)
+    """One SSE frame of JSON ``data``, byte for byte what FastAPI's encoder writes: a payload
+    on one line (every payload our services publish) is framed directly; one with line breaks
+    goes through ``format_sse_event`` (several ``data:`` lines, which a client joins back)."""
+    if b"\n" in data or b"\r" in data or (event_id is not None and "\n" in event_id):
+        return format_sse_event(data_str=data.decode("utf-8", "replace"), event=event, id=event_id)
+    frame = b"event: " + event.encode() + b"\ndata: " + data + b"\n"
+    if event_id is not None:
+        frame += b"id: " + event_id.encode() + b"\n"
+    return frame + b"\n"
 
 
 class EventLog:

@@ -57,3 +57,12 @@ def test_the_notifier_wakes_a_waiter_that_took_its_future_before_the_event() -> 
         return woke, idle
 
     assert asyncio.run(scenario()) == (True, False)
+
+
+@pytest.mark.parametrize("event_id", [None, "w1:7"])
+def test_the_direct_frame_is_what_fastapis_encoder_writes(event_id: str | None) -> None:
+    from fastapi.sse import format_sse_event
+
+    data = '{"worker_id":"w1","probabilities":{"G1":0.5}}'
+    expected = format_sse_event(data_str=data, event="intent", id=event_id)
+    assert sse_frame("intent", data.encode(), event_id) == expected

@@ -132,6 +132,7 @@ def print_banner(args: argparse.Namespace, keys: KeySpace, children: Children) -
     print("subscribe to:")
     print(f"  {keys.all_intents()}      intent estimates (IntentEstimate JSON)")
     print(f"  {keys.all_rejected()}    rejected inputs (Rejection JSON)")
+    print(f"  {keys.rejected()}             refused requests, bad keys (Rejection JSON)")
     print(f"  {keys.all_expired()}     tracks ended (WorkerExpired JSON)")
     print(f"  {keys.all_tracked()}  liveliness: which tracker tracks whom")
     print(f"  {keys.all_policy_status()}     build status (PolicyStatus JSON)")

@@ -46,6 +46,8 @@ JSON = "application/json"
 WorkerId = Annotated[str, Path(pattern=ID_PATTERN, description="a worker id")]
 LayoutId = Annotated[str, Path(pattern=ID_PATTERN, description="a layout id")]
 POLL_S = 0.02
+PAGE_SCAN = 512
+"""Workers looked at per step of a filtered listing (the loop yields between steps)."""
 
 
 @dataclass(frozen=True)
@@ -117,21 +119,22 @@ def build_router(ctx: Context) -> APIRouter:
         wanted = goal if goal is not None else state
         page: list[WorkerSummary] = []
         next_cursor = None
-        for worker in st.worker_ids():
-            if after is not None and worker.encode() <= after:
-                continue
-            entry = st.worker(worker)
-            if entry is None:
-                continue
-            item = summary(entry, now, settings.stale_after_s)
-            if wanted is not None and item.most_likely != wanted:
-                continue
-            if stale is not None and item.stale != stale:
-                continue
-            if len(page) == limit:
-                next_cursor = encode_cursor(page[-1].worker_id)
+        while len(page) <= limit:
+            chunk = st.workers_after(after, PAGE_SCAN)
+            for entry in chunk:
+                item = summary(entry, now, settings.stale_after_s)
+                after = item.worker_id.encode()
+                if wanted is not None and item.most_likely != wanted:
+                    continue
+                if stale is not None and item.stale != stale:
+                    continue
+                if len(page) == limit:
+                    next_cursor = encode_cursor(page[-1].worker_id)
+                    break
+                page.append(item)
+            if next_cursor is not None or len(chunk) < PAGE_SCAN:
                 break
-            page.append(item)
+            await asyncio.sleep(0)  # a long filtered scan lets other requests in
         return WorkerPage(workers=page, next=next_cursor)
 
     @router.get(

@@ -9,6 +9,7 @@ read by the request handlers. Every method holds the lock only for dictionary wo
 from __future__ import annotations
 
 import threading
+from bisect import bisect_left, bisect_right, insort
 from collections import Counter, deque
 from dataclasses import dataclass, field
 
@@ -101,6 +102,7 @@ class GatewayState:
         self.rejected_by_code: Counter[str] = Counter()
         self.site_rejected_by_code: Counter[str] = Counter()
         self.workers: dict[str, WorkerEntry] = {}
+        self._ids: list[bytes] = []  # the workers' ids as UTF-8, sorted (for paging)
         self.status: dict[str, PolicyStatus] = {}
         self.status_seen: Counter[str] = Counter()
         self.active: str | None = None
@@ -133,7 +135,7 @@ class GatewayState:
                 if est.worker_id not in self.workers and len(self.workers) >= self.max_workers:
                     self._evict_oldest()
                 entry = WorkerEntry(est, payload, now_s, deque(maxlen=self.history_len))
-                self.workers[est.worker_id] = entry
+                self._put(est.worker_id, entry)
             else:
                 entry.latest, entry.latest_json, entry.received_s = est, payload, now_s
             entry.history.append((index, est.seq, payload))
@@ -142,8 +144,22 @@ class GatewayState:
 
     def _evict_oldest(self) -> None:
         oldest = min(self.workers, key=lambda w: self.workers[w].received_s)
-        del self.workers[oldest]
+        self._drop(oldest)
         self.counters["workers_evicted"] += 1
+
+    def _put(self, worker: str, entry: WorkerEntry) -> None:
+        """Add or replace a worker (the lock is held)."""
+        if worker not in self.workers:
+            insort(self._ids, worker.encode())
+        self.workers[worker] = entry
+
+    def _drop(self, worker: str) -> None:
+        """Forget a worker (the lock is held)."""
+        del self.workers[worker]
+        key = worker.encode()
+        i = bisect_left(self._ids, key)
+        if i < len(self._ids) and self._ids[i] == key:
+            del self._ids[i]
 
     def on_rejected(self, payload: bytes, site_wide: bool) -> Rejection | None:
         """A rejection published by a tracker (per worker) or a service (site-wide)."""
@@ -171,7 +187,7 @@ class GatewayState:
             entry = self.workers.get(exp.worker_id)
             # an expiry older than the estimates seen since (a lagging tracker's) is ignored
             if entry is not None and entry.latest.seq <= exp.last_seq:
-                del self.workers[exp.worker_id]
+                self._drop(exp.worker_id)
         self.counters["expired_received"] += 1
         self.log.append(exp.worker_id, sse_frame("expired", payload))
         return exp
@@ -248,7 +264,7 @@ class GatewayState:
         with self._lock:
             idle = [w for w, e in self.workers.items() if now_s - e.received_s > forget_after_s]
             for worker in idle:
-                del self.workers[worker]
+                self._drop(worker)
         self.counters["workers_forgotten"] += len(idle)
         return len(idle)
 
@@ -259,7 +275,13 @@ class GatewayState:
 
     def worker_ids(self) -> list[str]:
         with self._lock:
-            return sorted(self.workers)
+            return [k.decode() for k in self._ids]
+
+    def workers_after(self, after: bytes | None, limit: int) -> list[WorkerEntry]:
+        """Up to ``limit`` workers whose id (as UTF-8) sorts after ``after``, in that order."""
+        with self._lock:
+            start = 0 if after is None else bisect_right(self._ids, after)
+            return [self.workers[k.decode()] for k in self._ids[start : start + limit]]
 
     def history(self, worker_id: str, limit: int) -> list[bytes] | None:
         with self._lock:

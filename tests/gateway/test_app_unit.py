@@ -127,3 +127,33 @@ def test_every_response_model_has_an_example_that_validates() -> None:
         model = getattr(models, name, None) or getattr(wire, name)
         for example in examples:
             model.model_validate(example)
+
+
+def test_paging_a_filtered_listing_visits_every_match_once_in_order() -> None:
+    import json
+
+    from tests.gateway.test_state import BASE
+
+    app = create_app(GatewaySettings())
+    st = app.state.ctx.state
+    for i in range(1500):
+        likely = "a" if i % 2 else "unknown"
+        body = {**BASE, "worker_id": f"w{i:04d}", "seq": 1, "most_likely": likely}
+        st.on_intent(json.dumps(body).encode(), 0.0)
+    st.on_expired(b'{"worker_id":"w0003","reason":"gone","idle_s":0,"last_seq":1,"instance":"t"}')
+    client = TestClient(app)
+    seen: list[str] = []
+    cursor = None
+    while True:
+        params: dict[str, Any] = {"goal": "a", "limit": 100}
+        if cursor:
+            params["cursor"] = cursor
+        page = client.get("/api/v1/workers", params=params).json()
+        seen += [w["worker_id"] for w in page["workers"]]
+        cursor = page["next"]
+        if cursor is None:
+            break
+    expected = [f"w{i:04d}" for i in range(1500) if i % 2 and i != 3]
+    assert seen == expected
+    everyone = client.get("/api/v1/workers", params={"limit": 1000}).json()
+    assert len(everyone["workers"]) == 1000 and everyone["next"] is not None

@@ -53,6 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     def watch() -> None:  # SIGINT/SIGTERM, or the parent gone (seen by the ingest thread)
         while not stop.wait(0.2) and not ingest.parent_gone:
             pass
+        app.state.close_streams()
         server.should_exit = True
 
     threading.Thread(target=watch, name="stop-watch", daemon=True).start()

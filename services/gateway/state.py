@@ -109,6 +109,7 @@ class GatewayState:
         self.services: dict[tuple[str, str], ServiceEntry] = {}
         self.site_rejections: deque[Rejection] = deque(maxlen=256)
         self.zenoh_connected = False
+        self.closing = False  # set at shutdown: open event streams end
         self._lock = threading.Lock()
 
     # --- ingest (the ingest thread) -----------------------------------------------------

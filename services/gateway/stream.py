@@ -90,7 +90,7 @@ async def frames(
         yield format_sse_event(retry=settings.sse_retry_ms, comment="aislesight events")
         if reset is not None:
             yield format_sse_event(event="reset", data_str=json.dumps({"reason": reset}))
-        while True:
+        while not st.closing:
             waiter = notifier.current()
             try:
                 batch, cursor = st.log.read(cursor, worker, READ_LIMIT)

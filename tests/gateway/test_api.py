@@ -366,3 +366,22 @@ def test_a_gateway_started_late_knows_the_tracked_workers(
             assert late_view.json() == gw.http.get("/api/v1/workers/api-2").json()
     finally:
         assert late.stop() == 0, late.log()
+
+
+def test_sigterm_ends_open_event_streams_and_exits_cleanly(gw: Stack) -> None:
+    from tests.gateway.support import gateway_ready, start_gateway
+    from tests.integration.support import free_port
+
+    port = free_port()
+    proc = start_gateway(gw.endpoint, port, gw.log_dir)
+    with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10) as http:
+        wait_until("the gateway", lambda: gateway_ready(http))
+    reader = SseReader(f"http://127.0.0.1:{port}/api/v1/events")
+    try:
+        wait_until("the stream", lambda: reader.comments)
+        start = time.monotonic()
+        assert proc.stop(timeout_s=10) == 0, proc.log()
+        assert time.monotonic() - start < 2.0  # no wait for the graceful-shutdown timeout
+        assert "Traceback" not in proc.log()
+    finally:
+        reader.close()

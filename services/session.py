@@ -8,7 +8,8 @@ import logging
 import os
 import socket
 import threading
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import zenoh
 
@@ -24,22 +25,79 @@ threads (four per lease), not by Python code, so a busy tracker keeps its lease;
 services keep zenoh's default."""
 
 
+ZENOH_CONFIG_ENV = "ZENOH_CONFIG"
+"""The environment variable that names a zenoh configuration file (zenoh's own clients read
+it too); ``--zenoh-config FILE`` wins over it."""
+
+
+def zenoh_config_path(flag: Path | str | None, env: Mapping[str, str]) -> Path | None:
+    """The zenoh configuration file to read: ``--zenoh-config``, else ``$ZENOH_CONFIG``, else
+    ``None``.
+
+    Raises:
+        ValueError: the file does not exist or zenoh does not accept it (the message names it).
+    """
+    value = flag if flag not in (None, "") else env.get(ZENOH_CONFIG_ENV) or None
+    if value is None:
+        return None
+    path = Path(value)
+    if not path.is_file():
+        raise ValueError(f"zenoh configuration {path} does not exist")
+    try:
+        zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        raise ValueError(f"zenoh configuration {path}: {exc}") from None
+    return path
+
+
+def base_config(config_file: Path | None) -> zenoh.Config:
+    """The file's configuration (``zenoh.Config.from_file``), or zenoh's defaults."""
+    return zenoh.Config() if config_file is None else zenoh.Config.from_file(str(config_file))
+
+
+def set_unless_configured(conf: zenoh.Config, key: str, value: object) -> None:
+    """Insert ``value`` (as JSON) at ``key`` unless ``conf`` already holds something other than
+    zenoh's default there: what a configuration file sets wins over the service's own setting.
+    """
+    if conf.get_json(key) == zenoh.Config().get_json(key):
+        conf.insert_json5(key, json.dumps(value))
+
+
 def client_config(
-    connect: Sequence[str], lease_ms: int | None = None, timestamping: bool = False
+    connect: Sequence[str],
+    lease_ms: int | None = None,
+    timestamping: bool = False,
+    config_file: Path | None = None,
 ) -> zenoh.Config:
     """A client session's config: explicit endpoints, multicast scouting off, wait for the router
     at most one second; ``lease_ms`` replaces zenoh's default lease (10 s); ``timestamping``
     makes the session stamp what it publishes (``sample.timestamp``: an HLC time of the
-    publishing host, so that consumers can tell an estimate's age)."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("client"))
-    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/timeout_ms", "1000")
+    publishing host, so that consumers can tell an estimate's age).
+
+    With ``config_file`` (a zenoh JSON5 configuration: TLS, credentials, ...), the file is the
+    base and each of these settings applies only where the file leaves zenoh's default: the
+    file's ``mode``, ``connect/endpoints``, ``scouting/multicast/enabled``,
+    ``connect/timeout_ms``, ``transport/link/tx/lease`` and ``timestamping/enabled`` win.
+    """
+    conf = base_config(config_file)
+    set_unless_configured(conf, "mode", "client")
+    set_unless_configured(conf, "connect/endpoints", list(connect))
+    set_unless_configured(conf, "scouting/multicast/enabled", False)
+    set_unless_configured(conf, "connect/timeout_ms", 1000)
     if lease_ms is not None:
-        conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+        set_unless_configured(conf, "transport/link/tx/lease", int(lease_ms))
     if timestamping:
-        conf.insert_json5("timestamping/enabled", "true")
+        set_unless_configured(conf, "timestamping/enabled", True)
+    return conf
+
+
+def router_config(*listen: str, config_file: Path | None = None) -> zenoh.Config:
+    """A router session listening on every endpoint of ``listen``, multicast scouting off; with
+    ``config_file``, the file's ``mode``, ``listen/endpoints`` and scouting win."""
+    conf = base_config(config_file)
+    set_unless_configured(conf, "mode", "router")
+    set_unless_configured(conf, "listen/endpoints", list(listen))
+    set_unless_configured(conf, "scouting/multicast/enabled", False)
     return conf
 
 
@@ -48,13 +106,15 @@ def open_session(
     stop: threading.Event,
     lease_ms: int | None = None,
     timestamping: bool = False,
+    config_file: Path | None = None,
 ) -> zenoh.Session | None:
     """A client session, retried every second until a router answers; ``None`` if ``stop`` is
-    set first (so a signal during start-up is honoured)."""
+    set first (so a signal during start-up is honoured). ``config_file``: see
+    :func:`client_config`."""
     logged = False
     while not stop.is_set():
         try:
-            return zenoh.open(client_config(connect, lease_ms, timestamping))
+            return zenoh.open(client_config(connect, lease_ms, timestamping, config_file))
         except zenoh.ZError as exc:
             if not logged:
                 logging.getLogger("aislesight").info("waiting for a router: %s", exc)

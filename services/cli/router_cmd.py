@@ -4,14 +4,17 @@ SIGTERM. For sites that do not run ``zenohd``, for benchmarks and for tests."""
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
 import threading
 from typing import Any
 
 import zenoh
 
-from services.cli.up_cmd import DEFAULT_LISTEN, router_config
+from services.cli.up_cmd import DEFAULT_LISTEN
 from services.process import stop_on_signals
+from services.session import ZENOH_CONFIG_ENV, router_config, zenoh_config_path
 
 
 def add_parser(sub: Any) -> None:
@@ -24,15 +27,38 @@ def add_parser(sub: Any) -> None:
         metavar="ENDPOINT",
         help=f"endpoint to listen on, repeatable (default {DEFAULT_LISTEN})",
     )
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help=f"zenoh configuration (JSON5; env {ZENOH_CONFIG_ENV}): TLS, authentication, access "
+        "control; its mode, listen endpoints and scouting win over the flags",
+    )
     p.set_defaults(run=run)
+
+
+def endpoints(value: str) -> list[str]:
+    """A router's endpoints from a config value, a list or one per mode.
+
+    >>> endpoints('["tcp/h:1"]'), endpoints('{"router": ["tls/h:2"], "peer": []}')
+    (['tcp/h:1'], ['tls/h:2'])
+    """
+    parsed = json.loads(value)
+    return list(parsed.get("router", []) if isinstance(parsed, dict) else parsed)
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``router``; returns when stopped."""
     listen = args.zenoh_listen or [DEFAULT_LISTEN]
+    try:
+        config_file = zenoh_config_path(args.zenoh_config, os.environ)
+    except ValueError as exc:
+        print(f"aislesight router: {exc}", file=sys.stderr)
+        return 2
+    conf = router_config(*listen, config_file=config_file)
+    listen = endpoints(conf.get_json("listen/endpoints"))
     stop: threading.Event = stop_on_signals()
     try:
-        router = zenoh.open(router_config(*listen))
+        router = zenoh.open(conf)
     except zenoh.ZError as exc:
         print(f"aislesight router: cannot listen on {', '.join(listen)}: {exc}", file=sys.stderr)
         return 1

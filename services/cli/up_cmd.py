@@ -8,7 +8,6 @@ every ``--status-period-s``."""
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -22,7 +21,7 @@ from services.cli.children import PREFIX, Children
 from services.cli.policy_cmd import default_cache_dir
 from services.cli.status_line import StackWatch, format_status
 from services.process import stop_on_signals
-from services.session import DEFAULT_ENDPOINT
+from services.session import DEFAULT_ENDPOINT, router_config
 from shared.keys import KeySpace, root_for
 from shared.layout_file import LayoutFileError, load_layout
 
@@ -84,15 +83,6 @@ def http_base(host: str, port: int) -> str:
     """
     host = "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
     return f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
-
-
-def router_config(*listen: str) -> zenoh.Config:
-    """A router session listening on every endpoint of ``listen``, multicast scouting off."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("router"))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return conf
 
 
 def child_commands(

@@ -102,7 +102,9 @@ class Ingest:
 
     # --- the thread ---------------------------------------------------------------------
     def _run(self) -> None:
-        session = open_session(self.settings.zenoh_connect, self.stop)
+        session = open_session(
+            self.settings.zenoh_connect, self.stop, config_file=self.settings.zenoh_config
+        )
         if session is None:
             return
         try:

@@ -24,7 +24,7 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
-from services.session import DEFAULT_ENDPOINT
+from services.session import DEFAULT_ENDPOINT, ZENOH_CONFIG_ENV, zenoh_config_path
 from shared.keys import KeySpace, check_id, root_for
 
 CommaList = Annotated[tuple[str, ...], NoDecode]
@@ -50,6 +50,10 @@ class GatewaySettings(BaseSettings):
         validation_alias=AliasChoices("zenoh_connect", "AISLESIGHT_ZENOH_CONNECT"),
         min_length=1,
     )
+    zenoh_config: Path | None = Field(
+        default=None, validation_alias=AliasChoices("zenoh_config", ZENOH_CONFIG_ENV)
+    )
+    """A zenoh configuration file, the base of the session's config (what it sets wins)."""
     site: str | None = Field(default=None, validation_alias=AliasChoices("site", "AISLESIGHT_SITE"))
     instance: str | None = None
     stale_after_s: float = Field(default=10.0, gt=0)
@@ -80,6 +84,11 @@ class GatewaySettings(BaseSettings):
     _split_lists = field_validator(
         "zenoh_connect", "cors_origins", "write_api_keys", "read_api_keys", mode="before"
     )(_split)
+
+    @field_validator("zenoh_config")
+    @classmethod
+    def _zenoh_config(cls, value: Path | None) -> Path | None:
+        return zenoh_config_path(value, {})
 
     @field_validator("site", "instance")
     @classmethod
@@ -155,6 +164,15 @@ FLAGS: tuple[tuple[str, dict[str, Any]], ...] = (
             "metavar": "ENDPOINT",
             "help": f"router endpoint, repeatable (env AISLESIGHT_ZENOH_CONNECT; "
             f"default {DEFAULT_ENDPOINT})",
+        },
+    ),
+    (
+        "--zenoh-config",
+        {
+            "type": Path,
+            "metavar": "FILE",
+            "help": f"zenoh configuration file (JSON5; env {ZENOH_CONFIG_ENV}): TLS, "
+            "credentials; what it sets wins over --zenoh-connect",
         },
     ),
     ("--site", {"help": "site name: keys live under site/<name>/aislesight"}),

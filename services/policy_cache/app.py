@@ -454,7 +454,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"policy_cache: {exc}", file=sys.stderr)
             return 2
     stop = stop_on_signals()
-    session = open_session(settings.connect, stop)
+    session = open_session(settings.connect, stop, config_file=settings.zenoh_config)
     if session is None:
         return 0
     try:

@@ -7,7 +7,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from services.session import DEFAULT_ENDPOINT, default_instance
+from services.session import (
+    DEFAULT_ENDPOINT,
+    ZENOH_CONFIG_ENV,
+    default_instance,
+    zenoh_config_path,
+)
 from shared.keys import KeySpace, root_for
 
 DEFAULT_CONNECT = DEFAULT_ENDPOINT
@@ -25,6 +30,8 @@ class Settings:
         instance: This instance's id (liveliness token, stats).
         stats_period_s: How often counters are published.
         parent_pid: Stop when this process is gone (set by ``aislesight up``).
+        zenoh_config: A zenoh configuration file (``--zenoh-config`` or ``$ZENOH_CONFIG``),
+            the base of every session's config (see :func:`services.session.client_config`).
     """
 
     connect: tuple[str, ...]
@@ -34,6 +41,7 @@ class Settings:
     instance: str = "policy-cache"
     stats_period_s: float = 5.0
     parent_pid: int | None = None
+    zenoh_config: Path | None = None
 
 
 def parser() -> argparse.ArgumentParser:
@@ -49,6 +57,12 @@ def parser() -> argparse.ArgumentParser:
         metavar="ENDPOINT",
         help=f"router endpoint, repeatable (env AISLESIGHT_ZENOH_CONNECT, comma-separated; "
         f"default {DEFAULT_CONNECT})",
+    )
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help=f"zenoh configuration file (JSON5; env {ZENOH_CONFIG_ENV}): TLS, credentials and "
+        "other transport settings; what it sets wins over the other zenoh flags",
     )
     p.add_argument("--site", help="site name: keys live under site/<name>/aislesight")
     p.add_argument("--cache-dir", type=Path, help="policy files (env AISLESIGHT_CACHE_DIR)")
@@ -68,7 +82,12 @@ def parser() -> argparse.ArgumentParser:
 
 def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Settings:
     """Settings from flags, falling back to the environment, then to defaults."""
-    args = parser().parse_args(argv)
+    p = parser()
+    args = p.parse_args(argv)
+    try:
+        zenoh_config = zenoh_config_path(args.zenoh_config, env)
+    except ValueError as exc:
+        p.error(str(exc))
     connect = args.zenoh_connect or [
         e for e in env.get("AISLESIGHT_ZENOH_CONNECT", DEFAULT_CONNECT).split(",") if e
     ]
@@ -85,4 +104,5 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         instance=args.instance or default_instance(),
         stats_period_s=args.stats_period_s,
         parent_pid=args.parent_pid,
+        zenoh_config=zenoh_config,
     )

@@ -21,7 +21,7 @@ from pathlib import Path
 import zenoh
 
 from services.process import configure_logging, parent_gone, stop_on_signals
-from services.session import DEFAULT_ENDPOINT, open_session
+from services.session import DEFAULT_ENDPOINT, ZENOH_CONFIG_ENV, open_session, zenoh_config_path
 from services.simulator.walk import spawn_walkers
 from shared.core.layout import Layout
 from shared.keys import KeySpace, check_id, root_for
@@ -48,6 +48,8 @@ class Settings:
     prefix: str = "sim"
     duration_s: float | None = None
     parent_pid: int | None = None
+    zenoh_config: Path | None = None
+    """A zenoh configuration file (see :func:`services.session.client_config`)."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -66,6 +68,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         help=f"router endpoint, repeatable (env AISLESIGHT_ZENOH_CONNECT; default "
         f"{DEFAULT_CONNECT})",
+    )
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help=f"zenoh configuration file (JSON5; env {ZENOH_CONFIG_ENV}): TLS, credentials and "
+        "other transport settings; what it sets wins over the other zenoh flags",
     )
     p.add_argument("--site", help="site name: keys live under site/<name>/aislesight")
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
@@ -91,6 +99,7 @@ def settings_from_args(args: argparse.Namespace, env: Mapping[str, str]) -> Sett
         prefix=args.prefix,
         duration_s=args.duration_s,
         parent_pid=args.parent_pid,
+        zenoh_config=zenoh_config_path(args.zenoh_config, env),
     )
 
 
@@ -145,7 +154,7 @@ def run(settings: Settings) -> int:
         print(f"aislesight simulate: {exc}", file=sys.stderr)
         return 2
     stop = stop_on_signals()
-    session = open_session(settings.connect, stop)
+    session = open_session(settings.connect, stop, config_file=settings.zenoh_config)
     if session is None:
         return 0
     try:

@@ -831,11 +831,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_logging()
     stop = stop_on_signals()
     # estimates carry this session's timestamps (consumers can tell their age)
-    session = open_session(settings.connect, stop, settings.lease_ms, timestamping=True)
+    session = open_session(settings.connect, stop, settings.lease_ms, True, settings.zenoh_config)
     if session is None:
         return 0
     try:
-        presence = open_session(settings.connect, stop, settings.lease_ms)
+        presence = open_session(
+            settings.connect, stop, settings.lease_ms, False, settings.zenoh_config
+        )
         if presence is None:
             return 0
         try:

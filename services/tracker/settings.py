@@ -5,8 +5,15 @@ from __future__ import annotations
 import argparse
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
-from services.session import DEFAULT_ENDPOINT, TRACKER_LEASE_MS, default_instance
+from services.session import (
+    DEFAULT_ENDPOINT,
+    TRACKER_LEASE_MS,
+    ZENOH_CONFIG_ENV,
+    default_instance,
+    zenoh_config_path,
+)
 from shared.keys import ACTIVE, KeySpace, check_id, check_layout_id, pool_name, root_for
 
 DEFAULT_CONNECT = DEFAULT_ENDPOINT
@@ -36,6 +43,8 @@ class Settings:
         handover_poses: Poses kept per worker tracked elsewhere, replayed on take-over.
         lease_ms: zenoh session lease: how soon a hung tracker loses its workers.
         parent_pid: Stop when this process is gone (set by ``aislesight up``).
+        zenoh_config: A zenoh configuration file (``--zenoh-config`` or ``$ZENOH_CONFIG``),
+            the base of every session's config (see :func:`services.session.client_config`).
     """
 
     connect: tuple[str, ...]
@@ -52,6 +61,7 @@ class Settings:
     handover_poses: int = 64
     lease_ms: int = TRACKER_LEASE_MS
     parent_pid: int | None = None
+    zenoh_config: Path | None = None
 
 
 def parser() -> argparse.ArgumentParser:
@@ -66,6 +76,12 @@ def parser() -> argparse.ArgumentParser:
         metavar="ENDPOINT",
         help=f"router endpoint, repeatable (env AISLESIGHT_ZENOH_CONNECT, comma-separated; "
         f"default {DEFAULT_CONNECT})",
+    )
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help=f"zenoh configuration file (JSON5; env {ZENOH_CONFIG_ENV}): TLS, credentials and "
+        "other transport settings; what it sets wins over the other zenoh flags",
     )
     p.add_argument("--site", help="site name: keys live under site/<name>/aislesight")
     p.add_argument("--layout-id", help="track on this layout (default: follow layouts/active)")
@@ -118,6 +134,7 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         p.error("--handover-grace-s must be >= 0 and --handover-poses >= 1")
     try:
         layout_id = None if args.layout_id is None else check_layout_id(args.layout_id)
+        zenoh_config = zenoh_config_path(args.zenoh_config, env)
     except ValueError as exc:
         p.error(str(exc))
     return Settings(
@@ -134,4 +151,5 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         handover_poses=args.handover_poses,
         lease_ms=args.lease_ms,
         parent_pid=args.parent_pid,
+        zenoh_config=zenoh_config,
     )

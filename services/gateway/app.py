@@ -101,6 +101,7 @@ def create_app(settings: GatewaySettings) -> FastAPI:
         description=DESCRIPTION,
         lifespan=lifespan,
     )
+
     def close_streams() -> None:
         """End every open event stream (called from any thread when shutdown begins), so that
         a graceful shutdown does not wait for clients that never hang up."""

@@ -1,4 +1,5 @@
-"""Online cost of the core per pose, paper model against 8-connected moves. One command::
+"""Online cost of the core per pose: the paper model, 8-connected moves and Bayesian inverse
+planning (``inference = "planning"``). One command::
 
     .venv/bin/python bench/core_step.py [--poses N] [--seed S]
 
@@ -6,9 +7,10 @@ A generated open floor (40 x 40 cells of 0.5 m, a few rack blocks, 5 goals, self
 and seeded walks between random free points at 1.2 m/s, sampled at 2.5 Hz with 5 cm of noise
 and no heading (taken from the motion, as for THÖR). The same poses go through
 ``shared.core.intent.advance`` with the tables of ``ModelParams()`` (4-connected, the paper)
-and of ``ModelParams(connectivity=8)``; tables are built first and not timed. Printed: poses,
-steps, microseconds per pose (median of 5 passes) and the 8- / 4-connected ratio measured in
-the same run.
+and of ``ModelParams(connectivity=8)``, each with the paper's Viterbi and with the planning
+mode; tables are built first and not timed. Printed: poses, steps, microseconds per pose
+(median of 5 passes) and, measured in the same run, the 8- / 4-connected ratio and each
+connectivity's planning / Viterbi ratio.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 from shared.core.intent import IntentModel, advance, new_track  # noqa: E402
 from shared.core.layout import Goal, Layout  # noqa: E402
 from shared.core.motion import Pose  # noqa: E402
-from shared.core.params import ModelParams  # noqa: E402
+from shared.core.params import HmmParams, ModelParams  # noqa: E402
 from shared.fast.build import build_policy_fast  # noqa: E402
 
 CELL_M = 0.5
@@ -98,20 +100,26 @@ def main() -> None:
     args = parser.parse_args()
     layout = open_floor()
     walk_list = walks(layout, args.poses, args.seed)
-    per_pose: dict[int, float] = {}
-    print(f"{'connectivity':>12}{'poses':>8}{'steps':>8}{'us/pose':>10}")
+    per_pose: dict[tuple[int, str], float] = {}
+    print(f"{'connectivity':>12}{'inference':>10}{'poses':>8}{'steps':>8}{'us/pose':>10}")
     for conn in (4, 8):
-        model = IntentModel(layout, build_policy_fast(layout, ModelParams(connectivity=conn)))
-        run(model, walk_list[:2])  # warm the observation memo's code paths
-        times = []
-        for _ in range(5):
-            model = IntentModel(layout, model.tables)  # a cold memo every pass
-            seconds, poses, steps = run(model, walk_list)
-            times.append(seconds)
-        per_pose[conn] = statistics.median(times) / poses * 1e6
-        print(f"{conn:>12}{poses:>8}{steps:>8}{per_pose[conn]:>10.1f}")
-    print(f"8- / 4-connected per pose: {per_pose[8] / per_pose[4]:.2f}x")
-    assert math.isfinite(per_pose[8])
+        tables = build_policy_fast(layout, ModelParams(connectivity=conn))
+        for inference in ("viterbi", "planning"):
+            hmm = HmmParams(inference=inference)
+            run(IntentModel(layout, tables, hmm), walk_list[:2])  # warm the code paths
+            times = []
+            for _ in range(5):
+                model = IntentModel(layout, tables, hmm)  # a cold memo every pass
+                seconds, poses, steps = run(model, walk_list)
+                times.append(seconds)
+            us = statistics.median(times) / poses * 1e6
+            per_pose[conn, inference] = us
+            print(f"{conn:>12}{inference:>10}{poses:>8}{steps:>8}{us:>10.1f}")
+    print(f"8- / 4-connected per pose: {per_pose[8, 'viterbi'] / per_pose[4, 'viterbi']:.2f}x")
+    for conn in (4, 8):
+        ratio = per_pose[conn, "planning"] / per_pose[conn, "viterbi"]
+        print(f"planning / viterbi per pose, {conn}-connected: {ratio:.2f}x")
+    assert all(math.isfinite(v) for v in per_pose.values())
 
 
 if __name__ == "__main__":

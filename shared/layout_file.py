@@ -37,7 +37,14 @@ class HmmSection(BaseModel):
     observation_gain: float = 1.0
     emission_power: float = 1.0
     stay_holds_belief: bool = False
-    inference: Literal["viterbi", "forward"] = "viterbi"
+    inference: Literal["viterbi", "forward", "planning"] = "viterbi"
+    # inference = "planning" only (docs/model.md, "Bayesian inverse planning")
+    rationality: float = 1.0
+    turn_rationality: float = 0.2
+    course_rationality: float = 2.0
+    goal_hazard: float = 0.02
+    prior_unknown: float = 0.1
+    prior_irrational: float = 0.05
 
 
 class TrackingSection(BaseModel):
@@ -52,10 +59,46 @@ class TrackingSection(BaseModel):
     min_motion_m: float = 0.2
 
 
+PROFILES: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "open-floor": {
+        "connectivity": 8,
+        "hmm": {"window": 8, "phi_threshold": 0.6},
+        "tracking": {"heading_hysteresis_deg": 20.0, "min_motion_m": 0.8},
+    },
+    "planning": {
+        "connectivity": 8,
+        "hmm": {
+            "inference": "planning",
+            "stay_holds_belief": True,
+            "rationality": 1.0,
+            "turn_rationality": 0.2,
+            "course_rationality": 2.0,
+            "goal_hazard": 0.02,
+        },
+        "tracking": {"heading_hysteresis_deg": 20.0, "min_motion_m": 0.8},
+    },
+}
+"""Named model profiles: the values each sets in the ``model`` section (every other value is
+the project's default). ``paper``: the paper's model; ``open-floor``: 8-connected moves, a
+calmer heading and a longer ``phi`` window; ``planning``: Bayesian inverse planning on the same
+tables (``docs/model.md``)."""
+RECOMMENDED_PROFILE = "planning"
+"""The profile ``layout import`` and ``layout generate`` write: the one that measured best on
+real walking data (THÖR, ``docs/evaluation.md``)."""
+ProfileName = Literal["paper", "open-floor", "planning"]
+
+
 class ModelSection(BaseModel):
-    """Optional model parameters; every field defaults to the project's default."""
+    """Optional model parameters; every field defaults to the project's default, or to the
+    named ``profile``'s value; a key given explicitly overrides the profile's."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
+    profile: ProfileName | None = Field(
+        default=None,
+        description="A named set of values (paper, open-floor, planning; docs/model.md, "
+        "Profiles); keys given beside it override its values. Absent: the paper's model.",
+    )
     fov_deg: float = 120.0
     vision_range_m: float | None = None
     slip_eps: float = 0.1
@@ -100,11 +143,32 @@ class LoadedLayout:
     model: ModelParams
     hmm: HmmParams
     tracking: TrackingParams
+    profile: str | None = None
+
+
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def resolve_profile(section: ModelSection | None) -> ModelSection:
+    """The section with its profile's values filled in (explicit keys win)."""
+    if section is None or section.profile is None:
+        return section or ModelSection()
+    explicit = section.model_dump(exclude_unset=True, exclude={"profile"})
+    return ModelSection.model_validate(
+        {**_merge(PROFILES[section.profile], explicit), "profile": section.profile}
+    )
 
 
 def _params(section: ModelSection | None) -> tuple[ModelParams, HmmParams, TrackingParams]:
-    sec = section or ModelSection()
-    mdp = sec.model_dump(exclude={"hmm", "tracking"})
+    sec = resolve_profile(section)
+    mdp = sec.model_dump(exclude={"hmm", "tracking", "profile"})
     return (
         ModelParams(**mdp),
         HmmParams(**sec.hmm.model_dump()),
@@ -122,7 +186,7 @@ def layout_from_doc(doc: LayoutDoc) -> LoadedLayout:
         origin_m=doc.origin_m,
     )
     model, hmm, tracking = _params(doc.model)
-    return LoadedLayout(layout, model, hmm, tracking)
+    return LoadedLayout(layout, model, hmm, tracking, doc.model.profile if doc.model else None)
 
 
 def doc_from_layout(layout: Layout, model: ModelSection | None = None) -> LayoutDoc:
@@ -169,7 +233,8 @@ def load_layout(path: str | Path) -> LoadedLayout:
 def save_layout(layout: Layout, path: str | Path, model: ModelSection | None = None) -> None:
     """Write a layout JSON file (one grid row per line, for readable diffs)."""
     doc = doc_from_layout(layout, model)
-    Path(path).write_text(doc.model_dump_json(indent=2, exclude_none=True) + "\n", encoding="utf-8")
+    text = doc.model_dump_json(indent=2, exclude_none=True, exclude_unset=True)
+    Path(path).write_text(text + "\n", encoding="utf-8")
 
 
 def layout_json_schema() -> dict[str, Any]:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from shared.core.layout import Goal, Layout
-from shared.layout_file import save_layout
+from shared.layout_file import ModelSection, save_layout
 
 HERE = Path(__file__).resolve().parent
 
@@ -78,7 +78,7 @@ def states(start: tuple[int, int, int] = (5, 5, 6)) -> list[tuple[int, int, int]
 
 def main() -> None:
     layout = paper_layout()
-    save_layout(layout, HERE / "layout.json")
+    save_layout(layout, HERE / "layout.json", ModelSection(profile="paper"))
     with (HERE / "trajectory.csv").open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["t_s", "x_m", "y_m", "heading_rad"])

@@ -10,7 +10,7 @@ from typing import Any, TextIO
 from shared.core.generator import warehouse_layout
 from shared.core.layout import Layout
 from shared.importers import DEFAULT_FREE_FRACTION, GoalSnap, LayoutImportError, import_layout
-from shared.layout_file import save_layout
+from shared.layout_file import PROFILES, RECOMMENDED_PROFILE, ModelSection, save_layout
 
 IMPORT_PROG = "aislesight layout import"
 GENERATE_PROG = "aislesight layout generate"
@@ -22,6 +22,16 @@ def add_parser(sub: Any) -> None:
     actions = p.add_subparsers(dest="layout_command", required=True, metavar="ACTION")
     _add_import(actions)
     _add_generate(actions)
+
+
+def _add_profile(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--profile",
+        choices=sorted(PROFILES),
+        default=RECOMMENDED_PROFILE,
+        help="model profile written into the file's model section (default "
+        f"{RECOMMENDED_PROFILE}: the best measured on real walking data, docs/evaluation.md)",
+    )
 
 
 def _add_import(actions: Any) -> None:
@@ -52,6 +62,7 @@ def _add_import(actions: Any) -> None:
         f"(default {DEFAULT_FREE_FRACTION})",
     )
     p.add_argument("-o", "--output", required=True, type=Path, metavar="LAYOUT.json")
+    _add_profile(p)
     p.set_defaults(run=run_import)
 
 
@@ -71,6 +82,7 @@ def _add_generate(actions: Any) -> None:
     p.add_argument("--cell-size", type=float, default=1.0, metavar="M")
     p.add_argument("--name", help="layout name (default: warehouse-NX-NY-W-H-AISLE)")
     p.add_argument("-o", "--output", required=True, type=Path, metavar="LAYOUT.json")
+    _add_profile(p)
     p.set_defaults(run=run_generate)
 
 
@@ -82,15 +94,16 @@ def _snap_warning(snap: GoalSnap) -> str:
     )
 
 
-def _write(prog: str, layout: Layout, path: Path, out: TextIO) -> int:
+def _write(prog: str, layout: Layout, path: Path, out: TextIO, profile: str) -> int:
     try:
-        save_layout(layout, path)
+        save_layout(layout, path, ModelSection(profile=profile))  # type: ignore[arg-type]
     except OSError as exc:
         print(f"{prog}: {path}: cannot write layout: {exc.strerror or exc}", file=sys.stderr)
         return 2
     out.write(
         f"wrote {path}: {layout.width}x{layout.height} cells of {layout.cell_size_m:g} m, "
-        f"{layout.n_cells} free, {len(layout.goals)} goals\n"
+        f"{layout.n_cells} free, {len(layout.goals)} goals; model profile {profile!r} "
+        '(change it in the file\'s "model" section)\n'
     )
     return 0
 
@@ -110,7 +123,7 @@ def run_import(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
         return 2
     for snap in result.snaps:
         print(_snap_warning(snap), file=sys.stderr)
-    return _write(IMPORT_PROG, result.layout, args.output, out)
+    return _write(IMPORT_PROG, result.layout, args.output, out, args.profile)
 
 
 def run_generate(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
@@ -134,4 +147,4 @@ def run_generate(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
     except ValueError as exc:
         print(f"{GENERATE_PROG}: {exc}", file=sys.stderr)
         return 2
-    return _write(GENERATE_PROG, layout, args.output, out)
+    return _write(GENERATE_PROG, layout, args.output, out, args.profile)

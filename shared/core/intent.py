@@ -17,7 +17,15 @@ from shared.core.hmm import (
     transition_matrix,
     viterbi_step,
 )
-from shared.core.layout import Layout
+from shared.core.inverse import (
+    action_likelihoods,
+    available_table,
+    log_normalisers,
+    planning_step,
+    reset_distribution,
+    unknown_table,
+)
+from shared.core.layout import N_HEADINGS, Layout
 from shared.core.motion import MotionState, Pose, Rejection, Step, ingest_pose
 from shared.core.observation import Observation, observe_state
 from shared.core.params import HmmParams, TrackingParams
@@ -38,6 +46,8 @@ class IntentModel:
         hmm: HMM constants.
         tracking: Pose-to-action rules.
         transition: ``(N+2, N+2)`` HMM transition matrix (derived).
+        reset: ``(N+2,)`` reset distribution of the ``"planning"`` mode (derived; also its
+            initial belief).
     """
 
     layout: Layout
@@ -45,7 +55,14 @@ class IntentModel:
     hmm: HmmParams = field(default_factory=HmmParams)
     tracking: TrackingParams = field(default_factory=TrackingParams)
     transition: FloatArray = field(init=False, repr=False)
+    reset: FloatArray = field(init=False, repr=False)
     _observations: dict[tuple[int, int], Observation] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+    _likelihoods: dict[tuple[int, int], tuple[Observation, FloatArray, FloatArray]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+    _planning: dict[str, npt.NDArray[np.generic]] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
 
@@ -61,6 +78,9 @@ class IntentModel:
         t = transition_matrix(len(self.layout.goals), self.hmm)
         t.setflags(write=False)
         object.__setattr__(self, "transition", t)
+        r = reset_distribution(len(self.layout.goals), self.hmm)
+        r.setflags(write=False)
+        object.__setattr__(self, "reset", r)
 
     @property
     def connectivity(self) -> int:
@@ -102,7 +122,10 @@ class Track:
 
 
 def new_track(model: IntentModel) -> Track:
-    """A worker never seen before."""
+    """A worker never seen before (belief: all mass on ``unknown``; the reset distribution
+    under ``inference = "planning"``)."""
+    if model.hmm.inference == "planning":
+        return Track(motion=MotionState(), belief=Belief(delta=model.reset.copy()))
     return Track(motion=MotionState(), belief=initial_belief(len(model.layout.goals)))
 
 
@@ -134,15 +157,29 @@ class Estimate:
 
 
 def update_belief(
-    model: IntentModel, belief: Belief, o: FloatArray
+    model: IntentModel,
+    belief: Belief,
+    o: FloatArray,
+    likelihood: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[Belief, float, FloatArray, npt.NDArray[np.int64]]:
     """One HMM step on observation vector ``o`` ``(N,)``.
 
+    Args:
+        likelihood: The action's :func:`likelihood_of` (raw and normalised); required
+            under ``inference = "planning"``, which uses them instead of the emission row.
+
     Returns:
-        ``(belief, phi, emission, backpointer)``.
+        ``(belief, phi, emission, backpointer)``; under ``"planning"`` the emission is the
+        likelihood row normalised to sum 1 (for display).
     """
     recent = (*belief.recent, o)[-model.hmm.window :]
     phi_value = phi(recent)
+    if model.hmm.inference == "planning":
+        if likelihood is None:
+            raise ValueError("the planning mode needs the action's likelihoods")
+        lik, shown = likelihood
+        post, back = planning_step(belief.delta, lik, model.hmm.goal_hazard, model.reset)
+        return Belief(delta=post, recent=recent, step=belief.step + 1), phi_value, shown, back
     emission = emission_row(o, phi_value, model.hmm)
     step = forward_step if model.hmm.inference == "forward" else viterbi_step
     vs = step(belief.delta, model.transition, emission)
@@ -165,6 +202,56 @@ def observation_of(model: IntentModel, state: int, action: Action) -> Observatio
         if len(memo) < OBSERVATION_MEMO:
             memo[key] = obs
     return obs
+
+
+def _planning_tables(model: IntentModel) -> dict[str, npt.NDArray[np.generic]]:
+    """The planning mode's per-state tables, built on first use, once per model."""
+    tabs = model._planning
+    if not tabs:
+        q, p = model.tables.q, model.hmm
+        avail = available_table(model.layout, q.shape[2])
+        tabs["n_available"] = avail.sum(axis=1)
+        tabs["unknown"] = unknown_table(avail, p.course_rationality)
+        tabs["log_z"] = log_normalisers(q, avail, p.rationality)
+        tabs["log_z_turn"] = log_normalisers(q, avail, p.turn_rationality)
+    return tabs
+
+
+def likelihood_of(
+    model: IntentModel, state: int, action: Action
+) -> tuple[Observation, FloatArray, FloatArray]:
+    """:func:`~shared.core.inverse.action_likelihoods` of the model's tables, memoised per
+    ``(state, action)`` with the observation (one look-up per step in the planning mode).
+
+    Returns:
+        ``(observation, likelihood, shown)``: :func:`observation_of`, the ``(N+2,)``
+        likelihoods and the same normalised to sum 1.
+
+    Raises:
+        ValueError: when the action cannot be carried out in the state (a move into a rack).
+    """
+    key = (state, int(action))
+    memo = model._likelihoods
+    got = memo.get(key)
+    if got is None:
+        tabs, p, a = _planning_tables(model), model.hmm, int(action)
+        unknown = float(tabs["unknown"][state, a])
+        if not unknown > 0.0:
+            raise ValueError(f"action {action.wire_name} is not available in state {state}")
+        turn = action in (Action.TURN_CW, Action.TURN_CCW)
+        row = action_likelihoods(
+            model.tables.q[:, state, a],
+            tabs["log_z_turn" if turn else "log_z"][:, state],  # type: ignore[arg-type]
+            model.tables.reachable[:, state // N_HEADINGS],
+            p.turn_rationality if turn else p.rationality,
+            unknown,
+            int(tabs["n_available"][state]),
+        )
+        obs = observe_state(model.tables.q, model.tables.reachable, state, action)
+        got = (obs, row, row / row.sum())
+        if len(memo) < OBSERVATION_MEMO:
+            memo[key] = got
+    return got
 
 
 def hold_belief(
@@ -192,11 +279,16 @@ def apply_step(model: IntentModel, belief: Belief, motion_step: Step) -> tuple[B
     """Observe one recognised action and update the belief (a ``stay`` leaves it unchanged
     when ``model.hmm.stay_holds_belief`` is set)."""
     state = model.layout.state_of(*motion_step.cell, motion_step.heading)
-    obs = observation_of(model, state, motion_step.action)
+    lik: tuple[FloatArray, FloatArray] | None = None
+    if model.hmm.inference == "planning":
+        obs, *rows = likelihood_of(model, state, motion_step.action)
+        lik = (rows[0], rows[1])
+    else:
+        obs = observation_of(model, state, motion_step.action)
     if model.hmm.stay_holds_belief and motion_step.action is Action.STAY:
         new_belief, phi_value, emission, back = hold_belief(model, belief, obs.o)
     else:
-        new_belief, phi_value, emission, back = update_belief(model, belief, obs.o)
+        new_belief, phi_value, emission, back = update_belief(model, belief, obs.o, lik)
     names = model.state_names
     return new_belief, Estimate(
         step=new_belief.step,

@@ -63,6 +63,10 @@ class ModelParams:
         return asdict(self)
 
 
+INFERENCES = ("viterbi", "forward", "planning")
+"""The named inference modes of :class:`HmmParams` (``"viterbi"``: the paper)."""
+
+
 @dataclass(frozen=True)
 class HmmParams:
     """Hidden-Markov-model constants (the paper's Fig. 5 values).
@@ -91,8 +95,23 @@ class HmmParams:
         stay_holds_belief: Extension (off = the paper): a ``stay`` action is not evidence; the
             belief, the ``phi`` window and the step's probabilities stay as they were.
         inference: ``"viterbi"`` (the paper: ``delta_t`` = the normalised Viterbi scores) or,
-            as an extension, ``"forward"``: the normalised forward probabilities
-            ``alpha_t ∝ (alpha_{t-1} T) * B'_t`` (every path summed instead of the best one).
+            as extensions, ``"forward"``: the normalised forward probabilities
+            ``alpha_t ∝ (alpha_{t-1} T) * B'_t`` (every path summed instead of the best one),
+            or ``"planning"``: Bayesian inverse planning on the tables
+            (:mod:`shared.core.inverse`; the paper's transitions, ``phi`` and emission rows
+            are then not used, only the four fields below and ``stay_holds_belief``).
+        rationality: ``"planning"`` only: ``β`` of ``P(a | s, g) ∝ exp(β Q_g(s, a))``, in
+            inverse value units of the tables.
+        turn_rationality: ``"planning"`` only: ``β`` on turn steps (a recognised turn is
+            mostly the pose's heading settling; 0 makes a turn no evidence between goals).
+        course_rationality: ``"planning"`` only: ``κ`` of ``unknown`` (heading for a place not
+            in the list, keeping its course): ``P(a) ∝ exp(κ cos(φ_a − θ))``.
+        goal_hazard: ``"planning"`` only: per-step probability ``h`` that the hidden state is
+            redrawn from the reset distribution (a change of goal, of mind, of behaviour).
+        prior_unknown: ``"planning"`` only: mass of ``unknown`` in the reset distribution
+            (also the initial belief); the goals share ``1 - prior_unknown -
+            prior_irrational`` evenly.
+        prior_irrational: ``"planning"`` only: mass of ``irrational`` in the reset distribution.
     """
 
     goal_stay: float = 0.8
@@ -111,6 +130,12 @@ class HmmParams:
     emission_power: float = 1.0
     stay_holds_belief: bool = False
     inference: str = "viterbi"
+    rationality: float = 1.0
+    turn_rationality: float = 0.2
+    course_rationality: float = 2.0
+    goal_hazard: float = 0.02
+    prior_unknown: float = 0.1
+    prior_irrational: float = 0.05
 
     def __post_init__(self) -> None:
         rows = {
@@ -121,8 +146,23 @@ class HmmParams:
         for name, total in rows.items():
             if not math.isclose(total, 1.0, abs_tol=1e-9):
                 raise ValueError(f"HMM transitions out of {name!r} sum to {total}, not 1")
-        if self.inference not in ("viterbi", "forward"):
-            raise ValueError(f"inference must be 'viterbi' or 'forward', got {self.inference!r}")
+        if self.inference not in INFERENCES:
+            raise ValueError(f"inference must be one of {INFERENCES}, got {self.inference!r}")
+        if not self.rationality > 0.0:
+            raise ValueError(f"rationality must be positive, got {self.rationality}")
+        if not (self.turn_rationality >= 0.0 and self.course_rationality >= 0.0):
+            raise ValueError("turn_rationality and course_rationality must be >= 0")
+        if not 0.0 < self.goal_hazard < 1.0:
+            raise ValueError(f"goal_hazard must be in (0, 1), got {self.goal_hazard}")
+        if not (
+            self.prior_unknown >= 0.0
+            and self.prior_irrational > 0.0
+            and self.prior_unknown + self.prior_irrational < 1.0
+        ):
+            raise ValueError(
+                "prior_unknown >= 0, prior_irrational > 0 and their sum < 1 are required, got "
+                f"{self.prior_unknown} and {self.prior_irrational}"
+            )
         if self.window < 1:
             raise ValueError(f"window must be >= 1, got {self.window}")
         if not 0.0 <= self.goal_switch <= 1.0:

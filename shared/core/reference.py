@@ -400,3 +400,74 @@ def hmm_run(observations: list[list[float]], p: HmmParams) -> list[list[float]]:
         delta = [v / z for v in new]
         out.append(delta)
     return out
+
+
+def _course(action: str, k: int) -> float:
+    """``cos`` of the angle between a move and heading ``k``; 0 for turns and ``stay``."""
+    moves = deltas(8)
+    if action not in moves:
+        return 0.0
+    dx, dy = moves[action]
+    return math.cos(math.atan2(dy, dx) - k * math.pi / 4)
+
+
+def planning_run(
+    layout: Layout,
+    q: list[list[list[float]]],
+    reachable: list[list[bool]],
+    steps: list[tuple[State, str]],
+    p: HmmParams,
+) -> list[list[float]]:
+    """Posteriors of Bayesian inverse planning after every step, with explicit loops.
+
+    Hidden states: goals, ``unknown``, ``irrational``. ``P(a | s, g) = exp(β Q_g(s, a)) /
+    Σ_b exp(β Q_g(s, b))`` over the actions ``b`` that change the state when carried out (plus
+    turns and ``stay``), 0 for a goal the cell cannot reach; ``unknown``: the goals' mean;
+    ``irrational``: one over the number of those actions. Transition: keep the state with
+    ``1 − h``, else draw it from ``π`` (``prior_unknown``, ``prior_irrational``, the rest even
+    over the goals); ``π`` is the start. A ``stay`` under ``stay_holds_belief`` changes nothing.
+    Turns use ``turn_rationality`` for ``β``. ``unknown``: ``exp(κ cos(move direction − heading))``
+    over the same actions, turns and ``stay`` counting as ``exp(0)``.
+
+    Args:
+        q: ``q[g][s][a]`` expected value gains; ``reachable[g][c]`` per goal and cell index.
+        steps: ``((x, y, k), action name)`` of each recognised action.
+    """
+    n = len(q)
+    m = n + 2
+    names = actions(8 if len(q[0][0]) > 7 else 4)
+    pi = [(1.0 - p.prior_unknown - p.prior_irrational) / n] * n
+    pi += [p.prior_unknown, p.prior_irrational]
+    h = p.goal_hazard
+    t = [[(1.0 - h) * (i == j) + h * pi[j] for j in range(m)] for i in range(m)]
+    belief = list(pi)
+    out = []
+    for state, act in steps:
+        if act == "stay" and p.stay_holds_belief:
+            out.append(list(belief))
+            continue
+        s = layout.state_of(*state)
+        cell = s // 8
+        usable = [
+            b
+            for b in names
+            if b in ("turn_cw", "turn_ccw", "stay") or realise(layout, state, b) != state
+        ]
+        lik = []
+        for g in range(n):
+            if not reachable[g][cell]:
+                lik.append(0.0)
+                continue
+            beta = p.turn_rationality if act in ("turn_cw", "turn_ccw") else p.rationality
+            scores = [beta * q[g][s][names.index(b)] for b in usable]
+            top = max(scores)
+            z = sum(math.exp(v - top) for v in scores)
+            lik.append(math.exp(beta * q[g][s][names.index(act)] - top) / z)
+        weights = {b: math.exp(p.course_rationality * _course(b, state[2])) for b in usable}
+        lik.append(weights[act] / sum(weights.values()))
+        lik.append(1.0 / len(usable))
+        new = [sum(belief[j] * t[j][i] for j in range(m)) * lik[i] for i in range(m)]
+        total = sum(new)
+        belief = [v / total for v in new]
+        out.append(list(belief))
+    return out

@@ -110,12 +110,36 @@ def _coerce(value: str, current: object) -> object:
     return value
 
 
+def profile_overrides(name: str) -> dict[str, str]:
+    """The settings of a layout-file model profile (``shared.layout_file.PROFILES``) as flat
+    ``key -> value`` strings.
+
+    Raises:
+        ValueError: on an unknown profile.
+    """
+    from shared.layout_file import PROFILES
+
+    if name not in PROFILES:
+        raise ValueError(f"unknown profile {name!r} (known: {', '.join(sorted(PROFILES))})")
+    flat: dict[str, str] = {}
+    for key, value in PROFILES[name].items():
+        items = value.items() if isinstance(value, dict) else [(key, value)]
+        flat.update({k: str(v) for k, v in items})
+    return flat
+
+
 def apply_overrides(base: Settings, overrides: dict[str, str]) -> Settings:
     """A copy of ``base`` with ``key=value`` overrides (any field of the parameter records).
+
+    ``profile=NAME`` first applies a layout-file profile's values (the other keys then
+    override them).
 
     Raises:
         ValueError: on an unknown key or a bad value.
     """
+    if "profile" in overrides:
+        rest = {k: v for k, v in overrides.items() if k != "profile"}
+        return apply_overrides(apply_overrides(base, profile_overrides(overrides["profile"])), rest)
     groups: dict[str, dict[str, object]] = {"model": {}, "hmm": {}, "tracking": {}, "top": {}}
     for key, value in overrides.items():
         for name, rec in (("model", base.model), ("hmm", base.hmm), ("tracking", base.tracking)):

@@ -11,7 +11,7 @@ import numpy as np
 
 from shared.core.generator import movingai_like_warehouse
 from shared.core.layout import format_grid
-from shared.layout_file import load_layout
+from shared.layout_file import RECOMMENDED_PROFILE, load_layout
 
 REPO = Path(__file__).resolve().parents[2]
 MAP_ROWS = ["@@@@@", "@...@", "@.T.@", "@@@@@"]
@@ -64,6 +64,8 @@ def test_import_movingai_writes_layout_json(tmp_path: Path) -> None:
     assert doc["grid"] == ["#####", "#...#", "#.#.#", "#####"]
     assert doc["goals"] == [{"id": "a", "cell": [1, 1]}, {"id": "b", "cell": [3, 2]}]
     assert "wrote" in res.stdout and "5x4 cells" in res.stdout
+    assert doc["model"] == {"profile": RECOMMENDED_PROFILE}  # the measured best, visibly
+    assert f"model profile {RECOMMENDED_PROFILE!r}" in res.stdout
 
 
 def test_import_ros_map_snaps_goal_and_warns(tmp_path: Path) -> None:
@@ -117,6 +119,9 @@ def test_generate_default_is_the_movingai_like_preset(tmp_path: Path) -> None:
     ref = movingai_like_warehouse(n_goals=10, seed=0)
     assert lay.fingerprint() == ref.fingerprint()
     assert lay.name == "warehouse-10-20-10-2-1"
+    assert load_layout(out).profile == RECOMMENDED_PROFILE
+    res = cli("generate", "--profile", "paper", "-o", out)
+    assert res.returncode == 0 and json.loads(out.read_text())["model"] == {"profile": "paper"}
     res = cli("generate", "--goals", "0", "-o", out)
     assert res.returncode == 2
     assert "n_goals must be between 1 and" in res.stderr

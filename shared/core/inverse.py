@@ -1,0 +1,158 @@
+"""Bayesian inverse planning on the policy tables (``HmmParams.inference = "planning"``).
+
+The hidden state is one of the ``N`` goals, ``unknown`` or ``irrational`` (the order of
+:mod:`shared.core.hmm`). The walker's recognised action ``a`` in MDP state ``s`` is evidence
+through its likelihood under each hypothesis:
+
+* goal ``g``: Boltzmann-rational on the goal's tables, ``P(a | s, g) ∝ exp(β · Q_g(s, a))`` over
+  the actions available in ``s`` (``β`` in inverse value units of the tables); 0 when ``g``
+  cannot be reached from the cell;
+* ``unknown``: heading for a place that is not in the list, so the tables say nothing about it;
+  such a walker keeps its course: ``P(a | s, unknown) ∝ exp(κ · cos(φ_a − θ_k))`` over the
+  available actions, ``φ_a`` the direction of move ``a`` and ``θ_k`` the heading of ``s``; turns
+  and ``stay`` score 0 (as a move across the heading);
+* ``irrational``: no goal at all, every available action equally likely:
+  ``P(a | s, irrational) = 1 / |available(s)|``.
+
+Between steps the hidden state is kept with ``1 − h`` and redrawn from the reset distribution
+``π`` with the hazard ``h`` (the "changing goals" model): ``prior_t = (1 − h) b_{t−1} + h π``,
+``b_t ∝ prior_t · L_t``, normalised at every step. ``π`` is also the initial belief. With
+``h > 0`` every state keeps at least ``h π_i`` of prior mass and ``irrational`` always has a
+positive likelihood, so the belief never loses all mass and never underflows to a state it
+cannot leave, however long the walk.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.actions import Action, move_deltas
+from shared.core.layout import Layout
+from shared.core.params import HmmParams
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+def available_table(layout: Layout, n_actions: int) -> BoolArray:
+    """``(S, A)`` bool: the actions that can be carried out in each state as intended.
+
+    Turns and ``stay`` always; a move when its target cell is free (a diagonal move also needs
+    both cells beside the diagonal free: no corner cutting): exactly the actions whose
+    realisation in :func:`~shared.core.mdp.next_state_table` changes the state, plus ``stay``.
+    """
+    from shared.core.mdp import next_state_table
+
+    nxt = next_state_table(layout, 8 if n_actions > 7 else 4)
+    out: BoolArray = nxt != np.arange(layout.n_states)[:, None]
+    out[:, int(Action.STAY)] = True
+    return out
+
+
+def course_table(n_actions: int) -> FloatArray:
+    """``(8, A)``: ``cos(φ_a − θ_k)`` of each move ``a`` for each heading index ``k``; 0 for
+    the turns and ``stay``."""
+    out = np.zeros((8, n_actions))
+    for k in range(8):
+        theta = k * math.pi / 4.0
+        for action, (dx, dy) in move_deltas(8 if n_actions > 7 else 4):
+            out[k, int(action)] = math.cos(math.atan2(dy, dx) - theta)
+    return out
+
+
+def unknown_table(available: BoolArray, kappa: float) -> FloatArray:
+    """``(S, A)`` ``P(a | s, unknown) ∝ exp(κ cos(φ_a − θ_k))`` over the available actions of
+    each state (0 for the others); ``available`` is :func:`available_table`."""
+    n_states, n_actions = available.shape
+    course = course_table(n_actions)[np.arange(n_states) % 8]  # (S, A)
+    w = np.where(available, np.exp(kappa * course), 0.0)
+    out: FloatArray = w / w.sum(axis=1, keepdims=True)
+    return out
+
+
+def log_normalisers(q: FloatArray, available: BoolArray, beta: float) -> FloatArray:
+    """``(G, S)`` ``log Σ_b exp(β Q_g(s, b))`` over the available actions ``b`` of each state.
+
+    Args:
+        q: ``(G, S, A)`` expected value gains.
+        available: ``(S, A)`` :func:`available_table`.
+    """
+    top = np.where(available[None], q, -np.inf).max(axis=2)  # (G, S)
+    w = np.where(available[None], np.exp(beta * (q - top[:, :, None])), 0.0)
+    out: FloatArray = beta * top + np.log(w.sum(axis=2))
+    return out
+
+
+def action_likelihoods(
+    q_sa: FloatArray,
+    log_z: FloatArray,
+    reachable: BoolArray,
+    beta: float,
+    unknown: float,
+    n_available: int,
+) -> FloatArray:
+    """``(N+2,)`` likelihood of one action under each hidden state (module docstring).
+
+    Args:
+        q_sa: ``(N,)`` expected value gain of the action in its state, per goal.
+        log_z: ``(N,)`` the state's :func:`log_normalisers` for ``beta``.
+        reachable: ``(N,)`` bool, goal reachable from the state's cell.
+        beta: Rationality ``β`` (> 0) of the goal hypotheses for this action.
+        unknown: ``P(a | s, unknown)``, the state's :func:`unknown_table` entry.
+        n_available: Number of available actions of the state.
+    """
+    n = q_sa.shape[0]
+    out: FloatArray = np.empty(n + 2)
+    out[:n] = np.exp(beta * q_sa - log_z) * reachable
+    out[n] = unknown
+    out[n + 1] = 1.0 / n_available
+    return out
+
+
+def reset_distribution(n_goals: int, p: HmmParams) -> FloatArray:
+    """``(N+2,)`` the reset distribution ``π`` (and initial belief): ``p.prior_unknown`` on
+    ``unknown``, ``p.prior_irrational`` on ``irrational``, the rest split evenly over the
+    goals."""
+    if n_goals < 1:
+        raise ValueError(f"need at least one goal, got {n_goals}")
+    goals = (1.0 - p.prior_unknown - p.prior_irrational) / n_goals
+    out: FloatArray = np.concatenate(
+        [np.full(n_goals, goals), [p.prior_unknown, p.prior_irrational]]
+    )
+    return out
+
+
+_INDEX = np.arange(1 << 12, dtype=np.int64)
+
+
+def planning_step(
+    belief: FloatArray, likelihood: FloatArray, hazard: float, reset: FloatArray
+) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+    """One filtering step of the changing-goals model.
+
+    Args:
+        belief: ``(N+2,)`` previous posterior ``b_{t−1}``.
+        likelihood: ``(N+2,)`` :func:`action_likelihoods` of this step.
+        hazard: Per-step probability ``h`` of redrawing the hidden state from ``reset``.
+        reset: ``(N+2,)`` the reset distribution ``π``.
+
+    Returns:
+        ``(posterior, backpointer)``: ``b_t`` summing to 1, and for each state the most likely
+        predecessor under ``T = (1 − h) I + h 1 π^T`` (itself, or the previous arg-max).
+    """
+    moved = hazard * reset
+    post = belief * (1.0 - hazard)
+    post += moved
+    post *= likelihood
+    total = post.sum()
+    if not total > 0.0:
+        raise ValueError("planning step lost all probability mass")
+    post /= total
+    j = belief.argmax()
+    back = np.where(
+        belief * (1.0 - hazard + moved) < belief[j] * moved, j, _INDEX[: belief.shape[0]]
+    )
+    return post, back

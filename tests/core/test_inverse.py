@@ -1,0 +1,182 @@
+"""Bayesian inverse planning (``inference = "planning"``) against the slow reference."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shared.core import reference as ref
+from shared.core.actions import Action
+from shared.core.intent import IntentModel, advance, apply_step, new_track
+from shared.core.inverse import (
+    action_likelihoods,
+    course_table,
+    log_normalisers,
+    planning_step,
+    reset_distribution,
+    unknown_table,
+)
+from shared.core.layout import Layout
+from shared.core.motion import Pose, Step
+from shared.core.params import HmmParams, ModelParams
+from shared.core.policy import build_policy
+from tests.helpers import layout_from_rows, small_layouts
+
+LAY = layout_from_rows(["......", ".##...", "......"], {"a": (5, 2), "b": (0, 0)})
+TABLES = build_policy(LAY, ModelParams())
+PLAN = HmmParams(inference="planning")
+
+
+def _steps(layout: Layout, draw: st.DrawFn, n_actions: int, n: int) -> list[Step]:
+    out = []
+    for _ in range(n):
+        c = draw(st.integers(0, layout.n_cells - 1))
+        x, y = (int(v) for v in layout.cells[c])
+        k = draw(st.integers(0, 7))
+        names = ref.actions(4 if n_actions == 7 else 8)
+        usable = [
+            i
+            for i, b in enumerate(names)
+            if b in ("turn_cw", "turn_ccw", "stay")
+            or ref.realise(layout, (x, y, k), b) != (x, y, k)
+        ]  # the motion rules never emit a move into a rack
+        a = Action(draw(st.sampled_from(usable)))
+        out.append(Step(0.0, 0.0, (x, y), k, (x, y), k, a))
+    return out
+
+
+@st.composite
+def cases(draw: st.DrawFn) -> tuple[Layout, HmmParams, list[Step], int]:
+    layout = draw(small_layouts(max_w=4, max_h=3))
+    conn = draw(st.sampled_from((4, 8)))
+    p = HmmParams(
+        inference="planning",
+        rationality=draw(st.floats(0.01, 5.0)),
+        turn_rationality=draw(st.floats(0.0, 2.0)),
+        course_rationality=draw(st.floats(0.0, 4.0)),
+        goal_hazard=draw(st.floats(1e-4, 0.5)),
+        prior_unknown=draw(st.floats(0.0, 0.4)),
+        prior_irrational=draw(st.floats(0.01, 0.4)),
+        stay_holds_belief=draw(st.booleans()),
+    )
+    steps = _steps(layout, draw, 7 if conn == 4 else 11, draw(st.integers(1, 30)))
+    return layout, p, steps, conn
+
+
+@settings(max_examples=40, deadline=None)
+@given(cases())
+def test_planning_matches_reference(case: tuple[Layout, HmmParams, list[Step], int]) -> None:
+    layout, p, steps, conn = case
+    tables = build_policy(layout, ModelParams(connectivity=conn))
+    model = IntentModel(layout, tables, p)
+    belief = new_track(model).belief
+    got = []
+    for s in steps:
+        belief, est = apply_step(model, belief, s)
+        assert est.probabilities.sum() == pytest.approx(1.0)
+        assert np.all(est.probabilities >= 0)
+        got.append(est.probabilities)
+    q = tables.q.tolist()
+    reach = tables.reachable.tolist()
+    names = ref.actions(conn)
+    expect = ref.planning_run(
+        layout, q, reach, [((*s.cell, s.heading), names[int(s.action)]) for s in steps], p
+    )
+    assert np.allclose(np.array(got), np.array(expect), rtol=1e-9, atol=1e-12)
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.integers(0, LAY.n_states - 1), st.integers(0, 6)), min_size=1, max_size=50
+    ),
+    st.floats(0.05, 20.0),
+)
+def test_thousands_of_steps_stay_finite_and_normalised(
+    pairs: list[tuple[int, int]], beta: float
+) -> None:
+    p = HmmParams(inference="planning", rationality=beta, goal_hazard=1e-3)
+    model = IntentModel(LAY, TABLES, p)
+    belief = new_track(model).belief
+    for s, a in (pairs * (3000 // len(pairs) + 1))[:3000]:
+        x, y, k = LAY.state_tuple(s)
+        if a < 4 and not LAY.is_free(x + (0, 0, -1, 1)[a], y + (1, -1, 0, 0)[a]):
+            a = 6
+        belief, _ = apply_step(model, belief, Step(0.0, 0.0, (x, y), k, (x, y), k, Action(a)))
+    assert np.all(np.isfinite(belief.delta)) and np.all(belief.delta > 0)
+    assert belief.delta.sum() == pytest.approx(1.0)
+    # every state keeps at least its hazard share of prior mass times a positive likelihood
+    assert belief.delta[-1] > 0
+
+
+def test_likelihoods_are_boltzmann_over_available_actions() -> None:
+    q = np.array([[0.0, -1.0, -2.0, math.log(2.0), 0.0, 0.0, 0.0]])
+    avail = np.array([True, True, False, True, False, False, False])
+    course = course_table(7)[0]  # facing east: right scores 1, left -1, up and down 0
+    assert course.round(12).tolist() == [0, 0, -1, 1, 0, 0, 0]
+    keep = unknown_table(avail[None, :], 2.0)[0]
+    assert keep[3] == pytest.approx(math.exp(2.0) / (2.0 + math.exp(2.0)))  # keeps its course
+    assert keep[2] == 0.0 and keep.sum() == pytest.approx(1.0)
+    log_z = log_normalisers(q[:, None, :], avail[None, :], 1.0)[:, 0]
+    lik = action_likelihoods(q[:, 3], log_z, np.array([True]), 1.0, keep[3], 3)
+    z = 1.0 + math.exp(-1.0) + 2.0
+    assert lik[0] == pytest.approx(2.0 / z)
+    assert lik[1] == keep[3]
+    assert lik[2] == pytest.approx(1.0 / 3.0)  # irrational: uniform over the 3 available
+    unreachable = action_likelihoods(q[:, 0], log_z, np.array([False]), 1.0, 0.1, 7)
+    assert unreachable[0] == 0.0 and unreachable[2] == pytest.approx(1 / 7)
+
+
+def test_a_move_into_a_rack_is_refused() -> None:
+    model = IntentModel(LAY, TABLES, PLAN)
+    with pytest.raises(ValueError, match="not available"):
+        apply_step(model, new_track(model).belief, Step(0, 0, (1, 2), 0, (1, 2), 0, Action.DOWN))
+
+
+def test_unknown_means_a_place_not_in_the_list() -> None:
+    # walking straight on past every goal (away from both) ends with unknown most likely;
+    # turning round and round (no progress, no course) ends with irrational
+    lay = layout_from_rows(["........................"], {"a": (0, 0), "b": (1, 0)})
+    model = IntentModel(lay, build_policy(lay, ModelParams()), PLAN)
+    track = new_track(model)
+    for i in range(3, 20):
+        track, est, _ = advance(model, track, Pose(float(i), 0.5 + i, 0.5, 0.0))
+    assert est[-1].most_likely == "unknown"
+    for i in range(20, 40):
+        track, est, _ = advance(model, track, Pose(float(i), 19.5, 0.5, math.pi * (i % 2)))
+    assert est[-1].most_likely == "irrational"
+
+
+def test_backpointer_is_the_best_predecessor() -> None:
+    reset = reset_distribution(3, PLAN)
+    h = 0.3
+    t = (1 - h) * np.eye(5) + h * reset[None, :]
+    belief = np.array([0.7, 0.1, 0.05, 0.1, 0.05])
+    _, back = planning_step(belief, np.ones(5), h, reset)
+    assert back.tolist() == np.argmax(belief[:, None] * t, axis=0).tolist()
+
+
+def test_a_walk_to_a_goal_names_it_and_starts_from_the_reset_distribution() -> None:
+    model = IntentModel(LAY, TABLES, PLAN)
+    track = new_track(model)
+    assert np.allclose(track.belief.delta, model.reset)
+    est = []
+    for i in range(6):
+        track, e, rej = advance(model, track, Pose(float(i), 0.5 + i, 2.5, 0.0))
+        assert rej is None
+        est += e
+    assert est[-1].most_likely == "a"
+    assert est[-1].emission.sum() == pytest.approx(1.0)
+
+
+def test_planning_parameters_are_checked() -> None:
+    with pytest.raises(ValueError, match="inference"):
+        HmmParams(inference="nope")
+    with pytest.raises(ValueError, match="goal_hazard"):
+        HmmParams(goal_hazard=0.0)
+    with pytest.raises(ValueError, match="rationality"):
+        HmmParams(rationality=0.0)
+    with pytest.raises(ValueError, match="prior"):
+        HmmParams(prior_unknown=0.6, prior_irrational=0.5)

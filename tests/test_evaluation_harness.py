@@ -16,9 +16,9 @@ from shared.core.motion import Pose
 from shared.core.params import ModelParams
 from shared.core.policy import build_policy
 from shared.evaluation.harness import Settings, Walk, apply_overrides, goal_scores, run_walk
-from shared.evaluation.report import plot_accuracy, report_markdown
+from shared.evaluation.report import plot_accuracy, plot_reliability, report_markdown
 from shared.evaluation.suite import default_data_dir, evaluate_thor, evaluate_warehouse
-from shared.evaluation.synthetic import WalkConfig, WalkGenerator, bfs, pick_goals
+from shared.evaluation.synthetic import WalkConfig, WalkGenerator, pick_goals
 from shared.evaluation.thor import ThorRow, label_segments, load_thor, thor_available
 from tests.helpers import layout_from_rows
 
@@ -101,15 +101,7 @@ def small_warehouse() -> Layout:
     return Layout("small", lay.free, pick_goals(np.array(lay.free), 3, seed=1))
 
 
-def adjacent(a: tuple[int, int], b: tuple[int, int]) -> bool:
-    return abs(a[0] - b[0]) + abs(a[1] - b[1]) <= 1
-
-
-def cells_of(lay: Layout, walk: Walk) -> list[tuple[int, int]]:
-    return [(math.floor(p.x_m), math.floor(p.y_m)) for p in walk.poses]
-
-
-def test_generated_walks_are_deterministic_and_well_formed(small_warehouse: Layout) -> None:
+def test_generated_walks_are_deterministic_and_end_on_their_goal(small_warehouse: Layout) -> None:
     cfg = WalkConfig(n_per_kind=3, n_change=3, n_aimless=3, aimless_steps=10, min_distance=5)
     walks = WalkGenerator(small_warehouse, cfg, seed=3).walks()
     again = WalkGenerator(small_warehouse, cfg, seed=3).walks()
@@ -117,20 +109,13 @@ def test_generated_walks_are_deterministic_and_well_formed(small_warehouse: Layo
     assert [w.kind for w in walks].count("aimless") == 3
     free = np.array(small_warehouse.free)
     for w in walks:
-        cells = cells_of(small_warehouse, w)
+        cells = [(math.floor(p.x_m), math.floor(p.y_m)) for p in w.poses]
         assert all(free[y, x] for x, y in cells), w.id
-        assert all(adjacent(a, b) for a, b in itertools.pairwise(cells)), w.id
+        assert all(
+            max(abs(a[0] - b[0]), abs(a[1] - b[1])) <= 1 for a, b in itertools.pairwise(cells)
+        ), w.id
         if w.true_goal is not None:
             assert cells[-1] == small_warehouse.goals[w.true_goal].cell, w.id
-        if w.kind == "shortest":
-            assert w.true_goal is not None
-            d = bfs(free, small_warehouse.goals[w.true_goal].cell)
-            assert len(cells) - 1 == d[cells[0][1], cells[0][0]]
-        if w.kind == "change":
-            assert w.switch_pose is not None and w.first_goal is not None
-            da = bfs(free, small_warehouse.goals[w.first_goal].cell)
-            a, b = cells[w.switch_pose - 1], cells[w.switch_pose]
-            assert da[b[1], b[0]] >= da[a[1], a[0]]  # leaves A's shortest path at once
 
 
 def test_warehouse_suite_and_report(small_warehouse: Layout, tmp_path: Path) -> None:
@@ -142,15 +127,23 @@ def test_warehouse_suite_and_report(small_warehouse: Layout, tmp_path: Path) -> 
     assert section["dataset"]["walks"]["aimless"] == 4
     v = section["variants"]["defaults"]
     assert v["methods"]["engine"]["n_walks"] == 6
+    assert v["methods"]["ideal"]["n_walks"] == 6
     assert 0.0 <= v["irrational"]["engine"]["auroc_max"] <= 1.0
     assert "cost" not in v["irrational"]
-    report = {"warehouse": section, "thor": evaluate_thor(tmp_path, variants, build_policy)}
+    assert "skipped" in evaluate_warehouse(tmp_path, variants, build_policy, suite="maze")
+    report = {
+        "generated": {"small": {"0": section}},
+        "thor": evaluate_thor(tmp_path, variants, build_policy),
+    }
     assert "not found" in report["thor"]["skipped"]
-    text = report_markdown(report)
-    assert "Skipped" in text and "| engine | g99 |" in text
+    text = report_markdown(report, "g99")
+    assert "Skipped" in text and "| engine | g99 |" in text and "| ideal observer | - |" in text
+    assert "Floors, aims and calibration of `g99`" in text
     json.dumps(report)
     plot_accuracy(report, tmp_path / "a.png")
     assert (tmp_path / "a.png").stat().st_size > 1000
+    plot_reliability(report, "g99", tmp_path / "r.png")
+    assert (tmp_path / "r.png").stat().st_size > 1000
 
 
 def row(t: float, pid: str, x: float, y: float, speed: float = 1.0) -> ThorRow:

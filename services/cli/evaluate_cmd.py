@@ -1,7 +1,9 @@
-"""``aislesight evaluate``: score the recogniser and two baselines on THÖR and warehouse walks.
+"""``aislesight evaluate``: score the recogniser, two baselines and the ideal observer on THÖR
+and on generated walks (Moving AI warehouses and a maze).
 
-Writes ``results.md`` (tables), ``results.json`` (every number) and ``accuracy.png`` (top-1
-accuracy against fraction observed) into ``--out``, and prints the tables. See
+Writes ``results.md`` (tables, the summary per suite and seed, the floors and aims),
+``results.json`` (every number), ``accuracy.png`` (top-1 accuracy against fraction observed)
+and ``reliability.png`` (reliability diagram) into ``--out``, and prints the tables. See
 ``docs/evaluation.md`` for the metrics and the data.
 """
 
@@ -15,8 +17,13 @@ from pathlib import Path
 from typing import Any
 
 from shared.evaluation.harness import Settings, apply_overrides, make_builder
-from shared.evaluation.report import plot_accuracy, report_markdown
-from shared.evaluation.suite import default_data_dir, evaluate_thor, evaluate_warehouse
+from shared.evaluation.report import plot_accuracy, plot_reliability, report_markdown
+from shared.evaluation.suite import (
+    GENERATED_SUITES,
+    default_data_dir,
+    evaluate_thor,
+    evaluate_warehouse,
+)
 from shared.evaluation.synthetic import WalkConfig
 
 
@@ -35,7 +42,11 @@ def add_parser(sub: Any) -> None:
         "import, default 0.5), heading (THÖR: motion or given, default motion) and beta "
         "(cost-based baseline, per cell, default 0.1).",
     )
-    p.add_argument("suite", choices=("thor", "warehouse", "all"), help="what to evaluate")
+    p.add_argument(
+        "suite",
+        choices=("thor", *GENERATED_SUITES, "generated", "all"),
+        help="what to evaluate: THÖR, one generated suite, every generated suite, or all",
+    )
     p.add_argument(
         "--data-dir",
         type=Path,
@@ -61,7 +72,21 @@ def add_parser(sub: Any) -> None:
         metavar="NAME:KEY=VALUE[,KEY=VALUE...]",
         help="also evaluate a named variant: the base with these changes (repeatable)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the warehouse goals and walks")
+    p.add_argument(
+        "--seed",
+        dest="seeds",
+        type=int,
+        action="append",
+        default=None,
+        help="seed of the generated goals and walks (repeatable; default 0)",
+    )
+    p.add_argument(
+        "--recommended",
+        default=None,
+        metavar="NAME",
+        help="the variant whose floors and aims are checked (default: 'planning' if given, "
+        "else the base)",
+    )
     p.add_argument(
         "--walks", type=int, default=40, help="warehouse walks per goal-directed kind (40)"
     )
@@ -113,15 +138,35 @@ def run(args: argparse.Namespace) -> int:
             print(
                 f"aislesight evaluate: THÖR skipped: {report['thor']['skipped']}", file=sys.stderr
             )
-    if args.suite in ("warehouse", "all"):
-        cfg = WalkConfig(n_per_kind=args.walks)
-        report["warehouse"] = evaluate_warehouse(data_dir, variants, build, args.seed, cfg)
+    if args.suite in GENERATED_SUITES:
+        suites: tuple[str, ...] = (args.suite,)
+    elif args.suite in ("generated", "all"):
+        suites = tuple(GENERATED_SUITES)
+    else:
+        suites = ()
+    cfg = WalkConfig(n_per_kind=args.walks)
+    for suite in suites:
+        report.setdefault("generated", {})[suite] = {}
+        for seed in args.seeds or [0]:
+            print(f"aislesight evaluate: {suite}, seed {seed}", file=sys.stderr)
+            section = evaluate_warehouse(data_dir, variants, build, seed, cfg, suite=suite)
+            if "skipped" in section:
+                print(
+                    f"aislesight evaluate: {suite} skipped: {section['skipped']}", file=sys.stderr
+                )
+            report["generated"][suite][str(seed)] = section
     report["seconds"] = time.perf_counter() - start
+    recommended = args.recommended or (
+        "planning" if "planning" in variants else next(iter(variants))
+    )
+    report["recommended"] = recommended
     args.out.mkdir(parents=True, exist_ok=True)
-    text = report_markdown(report)
+    text = report_markdown(report, recommended)
     (args.out / "results.md").write_text(text + "\n", encoding="utf-8")
     (args.out / "results.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     plot_accuracy(report, args.out / "accuracy.png")
+    if report.get("generated"):
+        plot_reliability(report, recommended, args.out / "reliability.png")
     print(text)
     print(f"written to {args.out} in {report['seconds']:.1f} s", file=sys.stderr)
     return 0

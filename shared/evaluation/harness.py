@@ -37,11 +37,14 @@ FloatArray = npt.NDArray[np.float64]
 CHECKPOINTS = (0.25, 0.5, 0.75, 1.0)
 CURVE = tuple(round(0.05 * i, 2) for i in range(1, 21))
 METHODS = ("engine", "forward", "cost", "cost8")
+IDEAL = "ideal"
+BASELINES = ("cost", "cost8")
 METHOD_LABELS = {
     "engine": "engine",
     "forward": "engine, forward filter",
     "cost": "cost-based, 4-connected",
     "cost8": "cost-based, octile",
+    IDEAL: "ideal observer",
 }
 COST_METRICS = {"cost": "grid4", "cost8": "octile"}
 
@@ -162,6 +165,8 @@ def apply_overrides(base: Settings, overrides: dict[str, str]) -> Settings:
 
 
 Builder = Callable[[Layout, ModelParams], PolicyTables]
+Observer = Callable[[Walk], FloatArray]
+"""``walk -> (P, N)`` goal probabilities after each pose (the ideal observer)."""
 
 
 def make_builder(cache_dir: Path | None) -> Builder:
@@ -169,7 +174,16 @@ def make_builder(cache_dir: Path | None) -> Builder:
     from shared.fast.build import build_policy_fast
 
     if cache_dir is None:
-        return lambda lay, params: build_policy_fast(lay, params)
+        memo: dict[tuple[str, ModelParams], PolicyTables] = {}
+
+        def build(lay: Layout, params: ModelParams) -> PolicyTables:
+            key = (lay.fingerprint(), params)
+            if key not in memo:  # variants that share the MDP share its tables
+                memo.clear()
+                memo[key] = build_policy_fast(lay, params)
+            return memo[key]
+
+        return build
     from shared.policy_store import PolicyCache
 
     cache = PolicyCache(cache_dir)
@@ -214,6 +228,7 @@ def run_walk(
     walk: Walk,
     beta: float = DEFAULT_BETA,
     dists: dict[str, FloatArray] | None = None,
+    observer: Observer | None = None,
 ) -> WalkRun:
     """Feed a walk to the engine and evaluate the baselines on its steps.
 
@@ -222,6 +237,8 @@ def run_walk(
         walk: The walk.
         beta: Rationality of the cost-based baselines, per cell.
         dists: :func:`distances` of the model's layout (computed when omitted).
+        observer: The ideal observer, scored (as method ``ideal``) at each step on every pose
+            up to the one that revealed the step.
     """
     layout = model.layout
     dists = distances(layout) if dists is None else dists
@@ -254,16 +271,21 @@ def run_walk(
         switch_row = later[0] if later else None
     names = model.state_names
     irr = names.index("irrational")
+    probs = {
+        "engine": m.goal_probabilities(v, n),
+        "forward": m.goal_probabilities(f, n),
+        **{
+            meth: cost_based_probabilities(d, max(start, 0), cells, beta)
+            for meth, d in dists.items()
+        },
+    }
+    if observer is not None:
+        times = np.array([p.t_s for p in walk.poses])
+        rows = np.searchsorted(times, np.array(detected), side="right") - 1
+        probs[IDEAL] = observer(walk)[rows] if rows.size else np.zeros((0, n))
     return WalkRun(
         walk=walk,
-        probs={
-            "engine": m.goal_probabilities(v, n),
-            "forward": m.goal_probabilities(f, n),
-            **{
-                meth: cost_based_probabilities(d, max(start, 0), cells, beta)
-                for meth, d in dists.items()
-            },
-        },
+        probs=probs,
         p_irrational={"engine": v[:, irr], "forward": f[:, irr]},
         irrational_first={
             "engine": np.argmax(v, axis=1) == irr if v.size else np.zeros(0, bool),
@@ -275,11 +297,22 @@ def run_walk(
 
 
 def run_walks(
-    model: IntentModel, walks: Sequence[Walk], beta: float = DEFAULT_BETA
+    model: IntentModel,
+    walks: Sequence[Walk],
+    beta: float = DEFAULT_BETA,
+    observer: Observer | None = None,
 ) -> list[WalkRun]:
     """:func:`run_walk` over every walk."""
     dists = distances(model.layout)
-    return [run_walk(model, w, beta, dists) for w in walks]
+    return [run_walk(model, w, beta, dists, observer) for w in walks]
+
+
+def methods_of(runs: Sequence[WalkRun]) -> tuple[str, ...]:
+    """The methods every run has, in report order (:data:`METHODS`, then ``ideal``)."""
+    if not runs:
+        return METHODS
+    have = set.intersection(*(set(r.probs) for r in runs))
+    return tuple(meth for meth in (*METHODS, IDEAL) if meth in have)
 
 
 def _fmt(x: float | None) -> float | None:
@@ -290,6 +323,8 @@ def goal_scores(runs: Sequence[WalkRun], method: str) -> dict[str, Any]:
     """Top-1 accuracy, convergence and calibration of one method over labelled walks."""
     labelled = [r for r in runs if r.walk.true_goal is not None and r.n_steps > 0]
     checkpoints: dict[str, Any] = {}
+    confidence: list[float] = []
+    credit: list[float] = []
     for f in CHECKPOINTS:
         hits, brier, loss = [], [], []
         for r in labelled:
@@ -300,6 +335,8 @@ def goal_scores(runs: Sequence[WalkRun], method: str) -> dict[str, Any]:
             hits.append(m.top1_credit(p, r.walk.true_goal))
             brier.append(m.brier_score(p, r.walk.true_goal))
             loss.append(m.log_loss(p, r.walk.true_goal))
+            confidence.append(float(np.max(p)))
+        credit += hits
         checkpoints[f"{f:.2f}"] = {
             "top1": _fmt(m.nanmean(hits)),
             "brier": _fmt(m.nanmean(brier)),
@@ -321,6 +358,7 @@ def goal_scores(runs: Sequence[WalkRun], method: str) -> dict[str, Any]:
     return {
         "n_walks": len(labelled),
         "checkpoints": checkpoints,
+        "reliability": m.reliability_bins(confidence, credit),
         "curve": {"fractions": list(CURVE), "top1": curve},
         "convergence": {
             "median": m.median_with_never(conv),

@@ -221,3 +221,27 @@ def nanmean(values: npt.ArrayLike) -> float:
     v = np.asarray(values, dtype=np.float64)
     v = v[~np.isnan(v)]
     return float(v.mean()) if v.size else math.nan
+
+
+def reliability_bins(
+    confidence: Sequence[float], credit: Sequence[float], n_bins: int = 10
+) -> dict[str, list[float]]:
+    """Sums for a reliability diagram of the top-ranked goal.
+
+    Args:
+        confidence: ``(K,)`` probability of the top-ranked goal of each estimate.
+        credit: ``(K,)`` its :func:`top1_credit` (1 hit, 0 miss, ``1/m`` tie).
+        n_bins: Equal-width bins over ``[0, 1]`` (1 falls in the last).
+
+    Returns:
+        ``{"count", "confidence", "credit"}``: per bin the number of estimates and the sums of
+        their confidence and credit (sums, so bins of several runs add up).
+    """
+    c = np.asarray(confidence, dtype=np.float64)
+    k = np.asarray(credit, dtype=np.float64)
+    b = np.minimum((c * n_bins).astype(np.int64), n_bins - 1)
+    return {
+        "count": np.bincount(b, minlength=n_bins).astype(float).tolist(),
+        "confidence": np.bincount(b, weights=c, minlength=n_bins).tolist(),
+        "credit": np.bincount(b, weights=k, minlength=n_bins).tolist(),
+    }

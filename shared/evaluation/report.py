@@ -1,11 +1,14 @@
-"""Render an evaluation report: Markdown tables and a PNG of top-1 accuracy per fraction."""
+"""Render an evaluation report: Markdown tables, top-1 accuracy per fraction, reliability."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-from shared.evaluation.harness import CHECKPOINTS, METHOD_LABELS, METHODS
+from shared.evaluation import summary
+from shared.evaluation.harness import BASELINES, CHECKPOINTS, IDEAL, METHOD_LABELS, METHODS
+
+ALL_METHODS = (*METHODS, IDEAL)
 
 
 def _num(x: Any, digits: int = 3) -> str:
@@ -18,11 +21,13 @@ def _accuracy_table(variants: dict[str, Any]) -> list[str]:
     head = ["method", "variant"] + [f"top-1 @{int(f * 100)}%" for f in CHECKPOINTS]
     head += ["conv. median", "never", "Brier @50%", "log-loss @50%"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for meth in METHODS:
-        for vname, v in variants.items():
+    for meth in ALL_METHODS:
+        for vi, (vname, v) in enumerate(variants.items()):
+            if meth not in v["methods"] or (meth == IDEAL and vi > 0):
+                continue  # the ideal observer does not depend on the variant
             sc = v["methods"][meth]
             cps = sc["checkpoints"]
-            row = [METHOD_LABELS[meth], vname]
+            row = [METHOD_LABELS[meth], "-" if meth == IDEAL else vname]
             row += [_num(cps[f"{f:.2f}"]["top1"]) for f in CHECKPOINTS]
             row += [
                 _num(sc["convergence"]["median"], 2),
@@ -53,11 +58,13 @@ def thor_markdown(section: dict[str, Any]) -> list[str]:
 
 
 def warehouse_markdown(section: dict[str, Any]) -> list[str]:
-    """The warehouse part of the report."""
+    """One generated suite and seed of the report."""
+    if "skipped" in section:
+        return [f"Skipped: {section['skipped']}.", ""]
     d = section["dataset"]
     walks = ", ".join(f"{n} {k}" for k, n in d["walks"].items())
     lines = [
-        "## Synthetic walks on the Moving AI warehouse",
+        f"## Generated walks: `{d.get('suite', 'warehouse')}`, seed {d['seed']}",
         "",
         f"{d['layout']} ({'read from the data dir' if d['from_file'] else 'generated twin'}), "
         f"{len(d['goals'])} goals, seed {d['seed']}: {walks}; {d['poses']} poses.",
@@ -94,11 +101,13 @@ def warehouse_markdown(section: dict[str, Any]) -> list[str]:
         "share ≤ 5 steps",
     ]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for meth in METHODS:
-        for vname, v in section["variants"].items():
+    for meth in ALL_METHODS:
+        for vi, (vname, v) in enumerate(section["variants"].items()):
+            if meth not in v["change_of_mind"] or (meth == IDEAL and vi > 0):
+                continue
             irr = v["irrational"].get(meth)
             ch = v["change_of_mind"][meth]
-            row = [METHOD_LABELS[meth], vname]
+            row = [METHOD_LABELS[meth], "-" if meth == IDEAL else vname]
             if irr is None:
                 row += ["n/a"] * 4
             else:
@@ -121,13 +130,57 @@ def warehouse_markdown(section: dict[str, Any]) -> list[str]:
     return lines
 
 
-def report_markdown(report: dict[str, Any]) -> str:
-    """The whole report as Markdown."""
+def summary_markdown(report: dict[str, Any], recommended: str | None) -> list[str]:
+    """Per suite and seed: top-1 and its share of the ideal observer, calibration; then the
+    floors and aims of the recommended variant."""
+    head = ["suite", "seed", "method", "variant"]
+    head += [f"top-1 @{int(f * 100)}% (share of ideal)" for f in CHECKPOINTS]
+    head += ["Brier @50%", "log-loss @50%"]
+    lines = ["## Summary per suite and seed", "", "| " + " | ".join(head) + " |"]
+    lines.append("|" + "---|" * len(head))
+    for suite, seed, sec in summary.sections(report):
+        for meth in ALL_METHODS:
+            for vi, (vname, v) in enumerate(sec["variants"].items()):
+                meths = v["methods"]
+                if meth not in meths or (meth in (*BASELINES, IDEAL, "forward") and vi > 0):
+                    continue
+                row = [suite, seed, METHOD_LABELS[meth], "-" if meth == IDEAL else vname]
+                for cp in summary.CP:
+                    share = summary.share_of_ideal(meths, meth, cp)
+                    extra = "" if share is None or meth == IDEAL else f" ({share:.2f})"
+                    row.append(_num(summary.top1(meths, meth, cp)) + extra)
+                cps = meths[meth]["checkpoints"]["0.50"]
+                row += [_num(cps["brier"]), _num(cps["log_loss"])]
+                lines.append("| " + " | ".join(row) + " |")
+    lines.append("")
+    if recommended is None:
+        return lines
+    lines += [f"## Floors, aims and calibration of `{recommended}`", ""]
+    lines += [
+        "| suite | seed | kind | check | value | target | met |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in summary.floors_and_aims(report, recommended):
+        met = {True: "yes", False: "**no**", None: "n/a"}[r["met"]]
+        target = "n/a" if r["target"] is None else _num(r["target"])
+        lines.append(
+            f"| {r['suite']} | {r['seed']} | {r['kind']} | {r['check']} | "
+            f"{_num(r['value'])} | {target} | {met} |"
+        )
+    lines.append("")
+    return lines
+
+
+def report_markdown(report: dict[str, Any], recommended: str | None = None) -> str:
+    """The whole report as Markdown (floors and aims for ``recommended``, when given)."""
     lines = ["# aislesight evaluation results", ""]
     if "thor" in report:
         lines += thor_markdown(report["thor"])
-    if "warehouse" in report:
-        lines += warehouse_markdown(report["warehouse"])
+    for seeds in report.get("generated", {}).values():
+        for section in seeds.values():
+            lines += warehouse_markdown(section)
+    if report.get("generated") or "variants" in report.get("thor", {}):
+        lines += summary_markdown(report, recommended)
     return "\n".join(lines)
 
 
@@ -145,21 +198,32 @@ def plot_accuracy(report: dict[str, Any], path: str | Path) -> None:
     import matplotlib.pyplot as plt
 
     panels = []
-    if "thor" in report and "variants" in report["thor"]:
-        panels.append(("THÖR exp. 1", report["thor"]["variants"]))
-    if "warehouse" in report:
-        panels.append(("warehouse, goal-directed walks", report["warehouse"]["variants"]))
+    for suite, seed, sec in summary.sections(report):
+        if suite == "thor":
+            panels.append(("THÖR exp. 1", sec["variants"]))
+        elif seed == min(report["generated"][suite]):
+            panels.append((f"{suite}, seed {seed}, goal-directed", sec["variants"]))
     if not panels:
         return
     names = list(dict.fromkeys(n for _, variants in panels for n in variants))
     tab20 = plt.get_cmap("tab20")
     palette = [tab20(i) for i in range(20) if i not in (14, 15)]  # greys are the baselines
-    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 4.5), squeeze=False)
-    baselines = {"forward": ("--", "0.35"), "cost": (":", "0.2"), "cost8": ("-.", "0.2")}
-    for ax, (title, variants) in zip(axes[0], panels, strict=True):
+    cols = min(len(panels), 2)
+    n_rows = -(-len(panels) // cols)
+    fig, axes2 = plt.subplots(n_rows, cols, figsize=(6.5 * cols, 4.2 * n_rows + 1.5), squeeze=False)
+    axes = [list(axes2.ravel())]
+    for ax in axes[0][len(panels) :]:
+        ax.axis("off")
+    baselines = {
+        "forward": ("--", "0.35"),
+        "cost": (":", "0.2"),
+        "cost8": ("-.", "0.2"),
+        IDEAL: ("-", "0.0"),
+    }
+    for ax, (title, variants) in zip(axes[0], panels, strict=False):
         for vi, (vname, v) in enumerate(variants.items()):
-            for meth in METHODS:
-                if meth != "engine" and vi > 0:
+            for meth in ALL_METHODS:
+                if (meth != "engine" and vi > 0) or meth not in v["methods"]:
                     continue
                 curve = v["methods"][meth]["curve"]
                 ys = [float("nan") if y is None else y for y in curve["top1"]]
@@ -191,6 +255,60 @@ def plot_accuracy(report: dict[str, Any], path: str | Path) -> None:
         title_fontsize=7, frameon=False,
     )  # fmt: skip
     rows = -(-len(labels) // ncol)
-    fig.tight_layout(rect=(0.0, min(0.5, 0.045 * rows + 0.04), 1.0, 1.0))
+    fig.tight_layout(rect=(0.0, min(0.5, (0.045 * rows + 0.04) / n_rows), 1.0, 1.0))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_reliability(report: dict[str, Any], variant: str, path: str | Path) -> None:
+    """Reliability diagram of the top-ranked goal over every generated suite and seed: for
+    ``variant``'s engine, the cost baselines and the ideal observer, the mean top-1 credit
+    against the mean confidence per bin (the four checkpoints pooled), with the bins' counts.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, hist) = plt.subplots(
+        2, 1, figsize=(6.0, 7.0), sharex=True, gridspec_kw={"height_ratios": [3, 1]}
+    )
+    ax.plot([0, 1], [0, 1], color="0.7", linewidth=1, label="perfect calibration")
+    styles = {
+        "engine": ("o-", "C0"),
+        "cost": ("s:", "C1"),
+        "cost8": ("^-.", "C2"),
+        IDEAL: ("d--", "k"),
+    }
+    width = 0.02
+    for i, (meth, (style, colour)) in enumerate(styles.items()):
+        bins = summary.pooled_reliability(report, variant, meth)
+        if not bins:
+            continue
+        pts = [
+            (c / n, k / n, n)
+            for c, k, n in zip(bins["confidence"], bins["credit"], bins["count"], strict=True)
+            if n > 0
+        ]
+        ece = summary.expected_calibration_error(bins)
+        name = METHOD_LABELS[meth] + (f" [{variant}]" if meth == "engine" else "")
+        ax.plot(
+            [p[0] for p in pts], [p[1] for p in pts], style, color=colour,
+            label=f"{name} (ECE {ece:.3f})",
+        )  # fmt: skip
+        centres = [
+            (j + 0.5) / len(bins["count"]) + (i - 1.5) * width for j in range(len(bins["count"]))
+        ]
+        hist.bar(centres, bins["count"], width=width, color=colour)
+    ax.set_ylabel("top-1 accuracy (ties split)")
+    ax.set_title("reliability of the top-ranked goal, generated suites, all seeds")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    hist.set_xlabel("probability of the top-ranked goal")
+    hist.set_ylabel("estimates")
+    hist.set_yscale("log")
+    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

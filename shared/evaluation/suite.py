@@ -1,9 +1,10 @@
-"""The two evaluation suites: THÖR experiment 1 and synthetic walks on a Moving AI warehouse.
+"""The evaluation suites: THÖR experiment 1 and synthetic walks on Moving AI maps.
 
 Data come from ``$AISLESIGHT_DATA_DIR`` (default: ``shared/data`` next to the repository):
-``thor/exp1/...`` and ``maps/movingai/warehouse-10-20-10-2-1.map``. Without the THÖR files the
-THÖR suite is skipped with a reason; without the warehouse map the generated grid of the same
-shape (:func:`shared.core.generator.movingai_like_warehouse`) is used.
+``thor/exp1/...`` and ``maps/movingai/*.map``. Without the THÖR files the THÖR suite is skipped
+with a reason; without ``warehouse-10-20-10-2-1.map`` the generated grid of the same shape
+(:func:`shared.core.generator.movingai_like_warehouse`) is used; another generated suite whose
+map is absent is skipped with a reason.
 """
 
 from __future__ import annotations
@@ -20,16 +21,17 @@ from shared.core.generator import movingai_like_warehouse
 from shared.core.intent import IntentModel
 from shared.core.layout import Layout
 from shared.evaluation.harness import (
-    METHODS,
     Builder,
     Settings,
     WalkRun,
     change_scores,
     goal_scores,
     irrational_scores,
+    methods_of,
     rejection_counts,
     run_walks,
 )
+from shared.evaluation.ideal import IdealObserver
 from shared.evaluation.synthetic import (
     GOAL_DIRECTED,
     KINDS,
@@ -40,6 +42,12 @@ from shared.evaluation.synthetic import (
 from shared.evaluation.thor import load_thor, thor_available
 
 WAREHOUSE_MAP = Path("maps") / "movingai" / "warehouse-10-20-10-2-1.map"
+GENERATED_SUITES = {
+    "warehouse": "warehouse-10-20-10-2-1",
+    "warehouse-2": "warehouse-10-20-10-2-2",
+    "maze": "maze-32-32-4",
+}
+"""Generated suite name -> Moving AI map (``maps/movingai/<map>.map``)."""
 N_WAREHOUSE_GOALS = 10
 ENGINE_METHODS = ("engine", "forward")
 
@@ -57,7 +65,7 @@ def _model(layout: Layout, s: Settings, build: Builder) -> IntentModel:
 
 
 def _methods(runs: list[WalkRun]) -> dict[str, Any]:
-    return {meth: goal_scores(runs, meth) for meth in METHODS}
+    return {meth: goal_scores(runs, meth) for meth in methods_of(runs)}
 
 
 def evaluate_thor(
@@ -107,15 +115,29 @@ def _goal_counts(runs: list[WalkRun], goal_ids: tuple[str, ...]) -> dict[str, in
     return counts
 
 
-def warehouse_layout(data_dir: Path, n_goals: int = N_WAREHOUSE_GOALS, seed: int = 0) -> Layout:
-    """The Moving AI warehouse (or its generated twin) with ``n_goals`` seeded pick goals."""
-    path = data_dir / WAREHOUSE_MAP
+def map_path(data_dir: Path, suite: str) -> Path:
+    """The Moving AI map file of a generated suite."""
+    return data_dir / "maps" / "movingai" / f"{GENERATED_SUITES[suite]}.map"
+
+
+def warehouse_layout(
+    data_dir: Path, n_goals: int = N_WAREHOUSE_GOALS, seed: int = 0, suite: str = "warehouse"
+) -> Layout:
+    """A generated suite's Moving AI map with ``n_goals`` seeded pick goals (the
+    ``warehouse`` suite falls back on its generated twin when the file is absent).
+
+    Raises:
+        FileNotFoundError: when another suite's map is absent.
+    """
+    path = map_path(data_dir, suite)
     if path.is_file():
         from shared.importers.movingai import read_movingai_map
 
         free, name = read_movingai_map(path), path.stem
-    else:
+    elif suite == "warehouse":
         free, name = np.array(movingai_like_warehouse().free), "movingai-like-warehouse"
+    else:
+        raise FileNotFoundError(f"{path} not found")
     return Layout(name, free, pick_goals(np.array(free), n_goals, seed), 1.0)
 
 
@@ -126,14 +148,26 @@ def evaluate_warehouse(
     seed: int = 0,
     cfg: WalkConfig | None = None,
     layout: Layout | None = None,
+    suite: str = "warehouse",
 ) -> dict[str, Any]:
-    """Score every method and variant on seeded synthetic walks (1 m cells)."""
-    lay = layout or warehouse_layout(data_dir, seed=seed)
+    """Score every method and variant, and the ideal observer, on seeded synthetic walks
+    (1 m cells) of a generated suite.
+
+    Returns:
+        The report section; ``{"skipped": reason}`` when the suite's map is absent.
+    """
+    try:
+        lay = layout or warehouse_layout(data_dir, seed=seed, suite=suite)
+    except FileNotFoundError as exc:
+        return {"skipped": str(exc)}
+    cfg = cfg or WalkConfig()
     walks = warehouse_walks(lay, cfg, seed)
+    observer = IdealObserver(lay, cfg).goal_posterior
     out: dict[str, Any] = {
         "dataset": {
+            "suite": suite,
             "layout": f"{lay.name} {lay.width}x{lay.height}, {lay.n_cells} free cells, 1.0 m cells",
-            "from_file": (data_dir / WAREHOUSE_MAP).is_file() and layout is None,
+            "from_file": map_path(data_dir, suite).is_file() and layout is None,
             "goals": {g.id: list(g.cell) for g in lay.goals},
             "seed": seed,
             "walks": {k: sum(w.kind == k for w in walks) for k in KINDS},
@@ -149,7 +183,7 @@ def evaluate_warehouse(
             continue
         seen[key] = name
         start = time.perf_counter()
-        runs = run_walks(_model(lay, s, build), walks, s.beta)
+        runs = run_walks(_model(lay, s, build), walks, s.beta, observer)
         directed = [r for r in runs if r.walk.kind in GOAL_DIRECTED]
         out["variants"][name] = {
             "settings": s.describe(),
@@ -160,14 +194,14 @@ def evaluate_warehouse(
             "by_kind_top1": {
                 k: {
                     meth: goal_scores([r for r in runs if r.walk.kind == k], meth)["checkpoints"]
-                    for meth in METHODS
+                    for meth in methods_of(runs)
                 }
                 for k in GOAL_DIRECTED
             },
             "irrational": {
                 meth: irrational_scores(runs, meth, GOAL_DIRECTED) for meth in ENGINE_METHODS
             },
-            "change_of_mind": {meth: change_scores(runs, meth) for meth in METHODS},
+            "change_of_mind": {meth: change_scores(runs, meth) for meth in methods_of(runs)},
             "seconds": time.perf_counter() - start,
         }
     return out

@@ -1,31 +1,44 @@
-"""Synthetic warehouse walks with known intentions, from a seed.
+"""Synthetic, human-looking walks with known intentions, from a seed.
 
-Walk kinds (one pose per second, one cell per move; see ``docs/evaluation.md``):
+Every walk is a sequence of free cells, one pose per second, made by a stochastic process that
+:mod:`shared.evaluation.ideal` inverts exactly (the ideal observer). Moves are 8-connected
+(a diagonal never cuts a rack's corner) and distances octile (``shared.core.planning``).
 
-* ``shortest``: a shortest 4-connected path from a random start to the goal, ties between
-  equally short moves drawn at random.
-* ``noisy``: the same path with pauses (at each cell, with probability ``pause_p``, the worker
-  stands for 1-3 s) and poses with the larger ``noisy_pos_sigma_m`` / ``noisy_heading_sigma_deg``
-  noise.
-* ``suboptimal``: a shortest path through a random waypoint that makes the walk 4 cells to
-  ``max_detour`` times longer than the shortest one.
-* ``change``: walks shortest towards goal A for 35-60 % of the path, then switches to goal B
-  and walks shortest to B. B is drawn among the goals whose shortest path leaves A's at once
-  (the first move towards B does not bring the worker closer to A), so the switch is visible in
-  the walk; the pose index of the switch is recorded.
-* ``aimless``: a random walk: each second the worker stays with probability ``stay_p``, else
-  steps to a uniformly drawn free 4-neighbour.
+**The walking rule** towards a goal ``g``. A move *gains* when it lies on a shortest path to
+``g`` (its target is closer by exactly the move's length). A walker keeps the direction of its
+previous move while that move still gains; otherwise (and at the first move) it draws one of
+the gaining moves uniformly. So walks are shortest paths with few, deliberate changes of
+direction, not staircases. The walk ends on the goal's cell.
 
-Poses are at cell centres plus Gaussian noise (``pos_sigma_m``, clipped to ``±0.3`` of a cell
-so the pose stays in its cell), heading along the move that led into the cell (the first move's
-direction at the start, unchanged on a stay) plus Gaussian noise (``heading_sigma_deg``).
+Walk kinds (see ``docs/evaluation.md``):
+
+* ``shortest``: the rule from a start drawn uniformly among the free cells at least
+  ``min_distance`` cells (octile) from the goal; the goal is drawn uniformly.
+* ``noisy``: the same, with pauses (after each cell, with probability ``pause_p``, the worker
+  stands for 1-3 further poses) and the larger ``noisy_*`` pose noise.
+* ``suboptimal``: at each step, with probability ``detour_p``, a uniformly drawn free move that
+  does *not* gain (a side step or a step back), otherwise the rule.
+* ``change``: the rule towards goal A, switching after ``k = floor(u M + 1/2)`` of the path's
+  ``M`` moves (``u`` uniform in ``change_window``) to a goal B drawn uniformly among the other
+  goals not on the switch cell, then the rule towards B (the direction kept while it gains for
+  B). The pose index of the switch is recorded.
+* ``aimless``: each second the worker stays with probability ``stay_p``, else moves to a
+  uniformly drawn free 8-neighbour.
+
+**Poses.** Cell centres plus Gaussian noise (``pos_sigma_m``, clipped to ``±0.3`` of a cell so
+the pose stays in its cell). The heading follows the motion through the intermediate headings:
+it starts along the first move and at every pose turns towards the direction of the move that
+led into the cell by at most 45° (a 90° corner shows one pose facing the diagonal, a reversal
+three intermediate headings; counter-clockwise on an exact reversal), plus Gaussian noise
+(``heading_sigma_deg``). The heading is therefore a function of the cells walked so far, and the
+cells are exactly recoverable from the poses: the cell sequence is all an observer can learn
+about the goal.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,13 +47,18 @@ import numpy.typing as npt
 from shared.core.generator import pick_candidates
 from shared.core.layout import BoolGrid, Goal, Layout
 from shared.core.motion import Pose
+from shared.core.planning import DIST_TOL, distance_fields, move_lengths, move_table
 from shared.evaluation.harness import Walk
 
-IntGrid = npt.NDArray[np.int64]
+IntArray = npt.NDArray[np.int64]
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
 Cell = tuple[int, int]
-MOVES: tuple[Cell, ...] = ((0, 1), (0, -1), (-1, 0), (1, 0))
+DELTAS: tuple[Cell, ...] = ((0, 1), (0, -1), (-1, 0), (1, 0), (1, 1), (-1, 1), (1, -1), (-1, -1))
+"""``(dx, dy)`` of the 8 moves, in the order of ``shared.core.planning.move_table(..., 8)``."""
 KINDS = ("shortest", "noisy", "suboptimal", "change", "aimless")
 GOAL_DIRECTED = ("shortest", "noisy", "suboptimal")
+TURN_STEP = math.pi / 4.0
 
 
 @dataclass(frozen=True)
@@ -52,14 +70,15 @@ class WalkConfig:
         n_change: Change-of-mind walks.
         n_aimless: Aimless walks.
         aimless_steps: Poses of an aimless walk.
-        min_distance: Shortest start-to-goal distance, cells.
+        min_distance: Shortest start-to-goal distance, cells (octile).
         dt_s: Time between poses, seconds.
         pos_sigma_m: Standard deviation of the position noise, metres.
         heading_sigma_deg: Standard deviation of the heading noise, degrees.
         noisy_pos_sigma_m: Position noise of ``noisy`` walks, metres.
         noisy_heading_sigma_deg: Heading noise of ``noisy`` walks, degrees.
         pause_p: Per-cell probability of a pause in a ``noisy`` walk.
-        max_detour: Longest ``suboptimal`` walk as a multiple of the shortest.
+        detour_p: Per-step probability of a non-gaining move in a ``suboptimal`` walk.
+        change_window: Range of the fraction ``u`` of the path walked towards A.
         stay_p: Per-second probability of standing still in an aimless walk.
     """
 
@@ -74,46 +93,92 @@ class WalkConfig:
     noisy_pos_sigma_m: float = 0.2
     noisy_heading_sigma_deg: float = 15.0
     pause_p: float = 0.1
-    max_detour: float = 1.5
+    detour_p: float = 0.1
+    change_window: tuple[float, float] = (0.35, 0.6)
     stay_p: float = 0.1
 
 
-def bfs(free: BoolGrid, source: Cell) -> IntGrid:
-    """``(H, W)`` 4-connected steps from ``source`` to every cell, ``-1`` where unreachable."""
-    h, w = free.shape
-    dist = np.full((h, w), -1, dtype=np.int64)
-    dist[source[1], source[0]] = 0
-    queue = deque([source])
-    while queue:
-        x, y = queue.popleft()
-        for dx, dy in MOVES:
-            nx, ny = x + dx, y + dy
-            if 0 <= nx < w and 0 <= ny < h and free[ny, nx] and dist[ny, nx] < 0:
-                dist[ny, nx] = dist[y, x] + 1
-                queue.append((nx, ny))
-    return dist
+def move_probabilities(
+    gain: npt.ArrayLike, free: npt.ArrayLike, prev: npt.ArrayLike, detour_p: float = 0.0
+) -> FloatArray:
+    """The walking rule: the distribution of the next move, vectorised over leading axes.
+
+    Args:
+        gain: ``(..., 8)`` bool, the move gains towards the goal.
+        free: ``(..., 8)`` bool, the move is possible (target free, no corner cut).
+        prev: ``(...)`` int, the previous move (``-1``: none).
+        detour_p: Probability of a uniformly drawn non-gaining free move (when there is one).
+
+    Returns:
+        ``(..., 8)`` probabilities; all 0 where no move gains (the walker is on the goal: the
+        walk has ended).
+    """
+    g = np.asarray(gain, dtype=bool)
+    f = np.asarray(free, dtype=bool)
+    p = np.asarray(prev, dtype=np.int64)
+    n_gain = g.sum(axis=-1, keepdims=True)
+    keep = (p[..., None] == np.arange(8)) & g
+    kept = keep.any(axis=-1, keepdims=True)
+    out: FloatArray = np.where(kept, keep, g / np.maximum(n_gain, 1)).astype(np.float64)
+    if detour_p > 0.0:
+        other = f & ~g
+        n_other = other.sum(axis=-1, keepdims=True)
+        mixed = (1.0 - detour_p) * out + detour_p * other / np.maximum(n_other, 1)
+        out = np.where(n_other > 0, mixed, out)
+    return np.where(n_gain > 0, out, 0.0)
 
 
-def _neighbours(free: BoolGrid, cell: Cell) -> list[Cell]:
-    h, w = free.shape
-    out = []
-    for dx, dy in MOVES:
-        nx, ny = cell[0] + dx, cell[1] + dy
-        if 0 <= nx < w and 0 <= ny < h and free[ny, nx]:
-            out.append((nx, ny))
+class WalkProcess:
+    """The walking rule's tables on one layout (shared by the generator and the observer).
+
+    Attributes:
+        moves: ``(C, 8)`` int, the cell reached by each move, ``-1`` where impossible.
+        dist: ``(G, C)`` octile distance to each goal, ``-1`` unreachable.
+        gain: ``(G, C, 8)`` bool, the move gains towards the goal.
+        start_ok: ``(G, C)`` bool, a permitted start for the goal (``>= min_distance``).
+    """
+
+    def __init__(self, layout: Layout, min_distance: float) -> None:
+        self.layout = layout
+        self.moves: IntArray = np.asarray(move_table(layout, 8), dtype=np.int64)
+        self.dist: FloatArray = np.asarray(distance_fields(layout, 8), dtype=np.float64)
+        self.free: BoolArray = self.moves >= 0
+        target = np.where(self.free[None], self.dist[:, np.maximum(self.moves, 0)], -1.0)
+        d = self.dist[:, :, None]
+        tol = DIST_TOL * np.maximum(1.0, d)
+        self.gain: BoolArray = (
+            self.free[None]
+            & (d > 0)
+            & (target >= 0)
+            & (np.abs(target + move_lengths(8) - d) <= tol)
+        )
+        self.start_ok: BoolArray = self.dist >= min_distance
+        ys, xs = np.nonzero(np.asarray(layout.free))
+        self.xy = np.zeros((layout.n_cells, 2), dtype=np.int64)
+        self.xy[layout.cell_index[ys, xs]] = np.stack([xs, ys], axis=1)
+
+    def n_moves(self, goal: int, cell: int) -> int:
+        """Moves of every shortest path from ``cell`` to ``goal`` (``a`` straight plus ``b``
+        diagonal, unique because ``sqrt 2`` is irrational); ``-1`` when unreachable."""
+        d = float(self.dist[goal, cell])
+        if d < 0:
+            return -1
+        for b in range(int(d / math.sqrt(2.0)) + 1):
+            a = d - b * math.sqrt(2.0)
+            if abs(a - round(a)) <= 1e-6 * max(1.0, d):
+                return round(a) + b
+        raise ValueError(f"distance {d} is not a + b sqrt 2")
+
+
+def switch_probabilities(n_moves: int, window: tuple[float, float]) -> FloatArray:
+    """``(M + 1,)`` P(k) of the switch index ``k = floor(u M + 1/2)``, ``u ~ U(window)``."""
+    lo, hi = window
+    k = np.arange(n_moves + 1, dtype=np.float64)
+    m = max(n_moves, 1)
+    upper = np.minimum(hi, (k + 0.5) / m)
+    lower = np.maximum(lo, (k - 0.5) / m)
+    out: FloatArray = np.maximum(upper - lower, 0.0) / (hi - lo)
     return out
-
-
-def descend(free: BoolGrid, dist: IntGrid, start: Cell, rng: np.random.Generator) -> list[Cell]:
-    """A random shortest path from ``start`` down ``dist`` to its source (both included)."""
-    path = [start]
-    cell = start
-    while dist[cell[1], cell[0]] > 0:
-        d = dist[cell[1], cell[0]]
-        steps = [n for n in _neighbours(free, cell) if dist[n[1], n[0]] == d - 1]
-        cell = steps[int(rng.integers(len(steps)))]
-        path.append(cell)
-    return path
 
 
 def pick_goals(free: BoolGrid, n_goals: int, seed: int) -> tuple[Goal, ...]:
@@ -132,6 +197,29 @@ def pick_goals(free: BoolGrid, n_goals: int, seed: int) -> tuple[Goal, ...]:
     return tuple(Goal(f"pick-{k + 1:02d}", candidates[i]) for k, i in enumerate(chosen))
 
 
+def headings(cells: list[Cell]) -> list[float]:
+    """The noiseless heading at each pose (module docstring): along the first move, then
+    turning by at most 45° per pose towards the direction of the move into the cell."""
+    motion = 0.0
+    for a, b in itertools.pairwise(cells):
+        if a != b:
+            motion = math.atan2(b[1] - a[1], b[0] - a[0])
+            break
+    heading = motion
+    out = []
+    for i, cell in enumerate(cells):
+        if i > 0 and cell != cells[i - 1]:
+            prev = cells[i - 1]
+            motion = math.atan2(cell[1] - prev[1], cell[0] - prev[0])
+        diff = math.remainder(motion - heading, 2.0 * math.pi)
+        if abs(diff) > math.pi - 1e-9:
+            diff = math.pi  # exact reversal: counter-clockwise
+        heading += max(-TURN_STEP, min(TURN_STEP, diff))
+        heading = math.remainder(heading, 2.0 * math.pi)
+        out.append(heading)
+    return out
+
+
 def poses_from_cells(
     layout: Layout,
     cells: list[Cell],
@@ -148,16 +236,8 @@ def poses_from_cells(
     cs = layout.cell_size_m
     ox, oy = layout.origin_m
     clip = 0.3 * cs
-    heading = 0.0
-    for a, b in itertools.pairwise(cells):
-        if a != b:
-            heading = math.atan2(b[1] - a[1], b[0] - a[0])
-            break
     poses = []
-    for i, cell in enumerate(cells):
-        if i > 0 and cell != cells[i - 1]:
-            prev = cells[i - 1]
-            heading = math.atan2(cell[1] - prev[1], cell[0] - prev[0])
+    for i, (cell, heading) in enumerate(zip(cells, headings(cells), strict=True)):
         nx, ny = np.clip(rng.normal(0.0, pos_sigma, 2), -clip, clip)
         noisy = heading + math.radians(head_sigma) * float(rng.normal())
         x = ox + (cell[0] + 0.5) * cs + float(nx)
@@ -167,34 +247,48 @@ def poses_from_cells(
 
 
 class WalkGenerator:
-    """Seeded walks on one layout (goal distance fields computed once)."""
+    """Seeded walks on one layout (the rule's tables computed once)."""
 
     def __init__(self, layout: Layout, cfg: WalkConfig, seed: int) -> None:
         self.layout = layout
-        self.free = np.array(layout.free)
         self.cfg = cfg
         self.rng = np.random.default_rng(seed)
-        self.goal_dist = [bfs(self.free, g.cell) for g in layout.goals]
-        ys, xs = np.nonzero(self.free)
-        self.free_cells = [(int(x), int(y)) for x, y in zip(xs, ys, strict=True)]
+        self.process = WalkProcess(layout, cfg.min_distance)
 
-    def _start_for(self, goal: int) -> Cell:
-        d = self.goal_dist[goal]
-        while True:
-            cell = self.free_cells[int(self.rng.integers(len(self.free_cells)))]
-            if d[cell[1], cell[0]] >= self.cfg.min_distance:
-                return cell
+    def _draw(self, p: FloatArray) -> int:
+        return int(np.searchsorted(np.cumsum(p), self.rng.random() * p.sum(), side="right"))
 
-    def _d(self, goal: int, cell: Cell) -> int:
-        return int(self.goal_dist[goal][cell[1], cell[0]])
+    def _start_for(self, goal: int) -> int:
+        ok = np.flatnonzero(self.process.start_ok[goal])
+        if ok.size == 0:
+            raise ValueError(f"no start {self.cfg.min_distance} cells from goal {goal}")
+        return int(ok[int(self.rng.integers(ok.size))])
+
+    def walk_to(
+        self, goal: int, start: int, prev: int = -1, detour_p: float = 0.0
+    ) -> tuple[list[int], list[int]]:
+        """``(cells, moves)`` of the rule from ``start`` (cell index) to ``goal``."""
+        pr = self.process
+        cells: list[int] = [start]
+        moves: list[int] = []
+        cap = 10 * int(pr.dist[goal, start]) + 100
+        while pr.dist[goal, cells[-1]] > 0 and len(moves) < cap:
+            c = cells[-1]
+            m = self._draw(move_probabilities(pr.gain[goal, c], pr.free[c], prev, detour_p))
+            cells.append(int(pr.moves[c, m]))
+            moves.append(m)
+            prev = m
+        return cells, moves
+
+    def _xy(self, cells: list[int]) -> list[Cell]:
+        return [(int(x), int(y)) for x, y in self.process.xy[cells]]
 
     def shortest(self, goal: int) -> list[Cell]:
-        """A random shortest path to ``goal``."""
-        return descend(self.free, self.goal_dist[goal], self._start_for(goal), self.rng)
+        """A walk by the rule to ``goal``."""
+        return self._xy(self.walk_to(goal, self._start_for(goal))[0])
 
     def noisy(self, goal: int) -> list[Cell]:
-        """A shortest path with pauses: at each cell, with probability ``pause_p``, the worker
-        stands for 1 to 3 poses (its poses then get the larger ``noisy`` noise)."""
+        """A walk by the rule with pauses of 1-3 poses after a cell, with ``pause_p``."""
         path: list[Cell] = []
         for cell in self.shortest(goal):
             path.append(cell)
@@ -203,60 +297,40 @@ class WalkGenerator:
         return path
 
     def suboptimal(self, goal: int) -> list[Cell]:
-        """A shortest path through a random waypoint (a detour of 4 cells or more)."""
+        """A walk by the rule with a non-gaining move at each step with ``detour_p``."""
         start = self._start_for(goal)
-        from_start = bfs(self.free, start)
-        d0 = self._d(goal, start)
-        gd = self.goal_dist[goal]
-        total = from_start + gd
-        ok = (from_start >= 0) & (total >= d0 + 4) & (total <= self.cfg.max_detour * d0)
-        ys, xs = np.nonzero(ok)
-        if xs.size == 0:
-            return descend(self.free, gd, start, self.rng)
-        i = int(self.rng.integers(xs.size))
-        way = (int(xs[i]), int(ys[i]))
-        first = descend(self.free, from_start, way, self.rng)[::-1]
-        return first + descend(self.free, gd, way, self.rng)[1:]
+        return self._xy(self.walk_to(goal, start, detour_p=self.cfg.detour_p)[0])
 
-    def change(self, goal_a: int) -> tuple[list[Cell], int, int] | None:
+    def change(self, goal_a: int) -> tuple[list[Cell], int, int]:
         """A walk towards ``goal_a`` that switches goal; ``(cells, switch_index, goal_b)``.
 
-        ``switch_index`` is the index of the first cell walked towards B. ``None`` when no goal
-        qualifies from the switch cell.
+        ``switch_index`` is the index of the first cell walked towards B.
         """
-        to_a = self.shortest(goal_a)
-        k = round(self.rng.uniform(0.35, 0.6) * (len(to_a) - 1))
-        here = to_a[k]
-        options = []
-        for b in range(len(self.layout.goals)):
-            if b == goal_a or self._d(b, here) < self.cfg.min_distance // 2:
-                continue
-            nxt = [
-                n
-                for n in _neighbours(self.free, here)
-                if self._d(b, n) == self._d(b, here) - 1
-                and self._d(goal_a, n) >= self._d(goal_a, here)
-            ]
-            if nxt:
-                options.append((b, nxt))
-        if not options:
-            return None
-        b, nxt = options[int(self.rng.integers(len(options)))]
-        first = nxt[int(self.rng.integers(len(nxt)))]
-        rest = descend(self.free, self.goal_dist[b], first, self.rng)
-        return to_a[: k + 1] + rest, k + 1, b
+        cells_a, moves_a = self.walk_to(goal_a, self._start_for(goal_a))
+        u = self.rng.uniform(*self.cfg.change_window)
+        k = math.floor(u * len(moves_a) + 0.5)
+        here = cells_a[k]
+        options = [
+            b
+            for b in range(len(self.layout.goals))
+            if b != goal_a and self.process.dist[b, here] > 0
+        ]
+        b = options[int(self.rng.integers(len(options)))]
+        rest, _ = self.walk_to(b, here, moves_a[k - 1] if k > 0 else -1)
+        return self._xy(cells_a[: k + 1] + rest[1:]), k + 1, b
 
     def aimless(self) -> list[Cell]:
-        """A random walk of ``aimless_steps`` poses."""
-        cell = self.free_cells[int(self.rng.integers(len(self.free_cells)))]
+        """A random walk of ``aimless_steps`` poses over free 8-neighbours."""
+        pr = self.process
+        cell = int(self.rng.integers(self.layout.n_cells))
         path = [cell]
         for _ in range(self.cfg.aimless_steps - 1):
             if self.rng.random() >= self.cfg.stay_p:
-                nbrs = _neighbours(self.free, cell)
-                if nbrs:
-                    cell = nbrs[int(self.rng.integers(len(nbrs)))]
+                nbrs = pr.moves[cell][pr.free[cell]]
+                if nbrs.size:
+                    cell = int(nbrs[int(self.rng.integers(nbrs.size))])
             path.append(cell)
-        return path
+        return self._xy(path)
 
     def walks(self) -> list[Walk]:
         """All walks: each goal-directed kind, then ``change``, then ``aimless``."""
@@ -273,24 +347,12 @@ class WalkGenerator:
                     else None
                 )
                 out.append(Walk(f"{kind}-{i:03d}", kind, self._poses(cells, noise), g))
-        made = 0
-        while made < self.cfg.n_change:
+        for i in range(self.cfg.n_change if n_goals >= 3 else 0):
             a = int(self.rng.integers(n_goals))
-            res = self.change(a)
-            if res is None:
-                continue
-            cells, switch, b = res
+            cells, switch, b = self.change(a)
             out.append(
-                Walk(
-                    f"change-{made:03d}",
-                    "change",
-                    self._poses(cells),
-                    b,
-                    first_goal=a,
-                    switch_pose=switch,
-                )
+                Walk(f"change-{i:03d}", "change", self._poses(cells), b, a, switch_pose=switch)
             )
-            made += 1
         for i in range(self.cfg.n_aimless):
             out.append(Walk(f"aimless-{i:03d}", "aimless", self._poses(self.aimless()), None))
         return out

@@ -1,0 +1,157 @@
+"""Across suites and seeds: shares of the ideal observer, the floors and aims, calibration.
+
+Pure functions over the report mapping that ``aislesight evaluate`` writes (``results.json``):
+``report["thor"]["variants"][v]`` and ``report["generated"][suite][seed]["variants"][v]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+from shared.evaluation.harness import BASELINES, CHECKPOINTS, IDEAL
+
+CP = tuple(f"{f:.2f}" for f in CHECKPOINTS)
+
+
+def sections(report: dict[str, Any]) -> Iterator[tuple[str, str, dict[str, Any]]]:
+    """``(suite, seed, section)`` of every suite evaluated (THÖR's seed is ``-``)."""
+    thor = report.get("thor", {})
+    if "variants" in thor:
+        yield "thor", "-", thor
+    for suite, seeds in report.get("generated", {}).items():
+        for seed, sec in seeds.items():
+            if "variants" in sec:
+                yield suite, seed, sec
+
+
+def top1(methods: dict[str, Any], meth: str, cp: str) -> float | None:
+    """Top-1 of one method at one checkpoint (``None`` when absent)."""
+    if meth not in methods:
+        return None
+    value = methods[meth]["checkpoints"][cp]["top1"]
+    return None if value is None else float(value)
+
+
+def best_baseline(methods: dict[str, Any], cp: str, key: str = "top1") -> float | None:
+    """The best cost baseline's value at a checkpoint (highest top-1, lowest Brier/log-loss)."""
+    vals = [
+        float(methods[b]["checkpoints"][cp][key])
+        for b in BASELINES
+        if b in methods and methods[b]["checkpoints"][cp][key] is not None
+    ]
+    if not vals:
+        return None
+    return max(vals) if key == "top1" else min(vals)
+
+
+def share_of_ideal(methods: dict[str, Any], meth: str, cp: str) -> float | None:
+    """``top-1(method) / top-1(ideal)`` at a checkpoint."""
+    a, b = top1(methods, meth, cp), top1(methods, IDEAL, cp)
+    return None if a is None or not b else a / b
+
+
+def _check(
+    name: str, value: float | None, target: float | None, higher: bool = True
+) -> dict[str, Any]:
+    met = None  # no target: not measurable here
+    if target is not None:  # a missing value is a delay of "never" or no walk: missed
+        met = value is not None and (value >= target - 1e-12 if higher else value <= target + 1e-12)
+    return {"check": name, "value": value, "target": target, "met": met}
+
+
+def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]]:
+    """Every floor and aim of the recommended variant, per suite and seed.
+
+    Returns:
+        Rows ``{"suite", "seed", "kind" (floor/aim), "check", "value", "target", "met"}``;
+        ``met`` is ``None`` where a value is missing.
+    """
+    rows: list[dict[str, Any]] = []
+
+    def add(suite: str, seed: str, kind: str, row: dict[str, Any]) -> None:
+        rows.append({"suite": suite, "seed": seed, "kind": kind, **row})
+
+    for suite, seed, sec in sections(report):
+        v = sec["variants"].get(variant)
+        if v is None:
+            continue
+        meths = v["methods"]
+        for cp in CP:
+            name = f"top-1 @{int(float(cp) * 100)}% ≥ best cost baseline"
+            add(
+                suite,
+                seed,
+                "floor",
+                _check(name, top1(meths, "engine", cp), best_baseline(meths, cp)),
+            )
+        if suite == "thor":
+            add(suite, seed, "aim", _check("top-1 @50% ≥ 0.80", top1(meths, "engine", "0.50"), 0.8))
+            add(suite, seed, "aim", _check("top-1 @75% ≥ 0.90", top1(meths, "engine", "0.75"), 0.9))
+            continue
+        for cp in ("0.50", "0.75"):
+            base, ideal = best_baseline(meths, cp), top1(meths, IDEAL, cp)
+            target = None if base is None or ideal is None else base + 0.5 * (ideal - base)
+            name = f"top-1 @{int(float(cp) * 100)}% ≥ half-way to the ideal observer"
+            add(suite, seed, "floor", _check(name, top1(meths, "engine", cp), target))
+        irr = v["irrational"]["engine"]
+        add(suite, seed, "floor", _check("irrational AUROC ≥ 0.95", irr["auroc_max"], 0.95))
+        add(
+            suite, seed, "floor",
+            _check("false alarms ≤ 5 %", irr["false_alarm_rate"], 0.05, higher=False),
+        )  # fmt: skip
+        ch = v["change_of_mind"]
+        dropped = ch["engine"]["old_goal_dropped"]["median_steps"]
+        add(
+            suite, seed, "floor", _check("old goal dropped ≤ 2 steps (median)", dropped, 2.0, False)
+        )
+        shortest = v["by_kind_top1"]["shortest"]
+        eng, ide = shortest["engine"]["0.75"]["top1"], shortest.get(IDEAL, {}).get("0.75", {})
+        ide_v = ide.get("top1") if ide else None
+        aim = None if ide_v is None else 0.9 * ide_v
+        add(suite, seed, "aim", _check("shortest: top-1 @75% ≥ 0.9 × ideal", eng, aim))
+        ideal_delay = ch.get(IDEAL, {}).get("median_delay_steps")
+        add(
+            suite, seed, "aim",
+            _check(
+                "new goal first within 1.5 × ideal's median delay",
+                ch["engine"]["median_delay_steps"],
+                None if ideal_delay is None else 1.5 * ideal_delay,
+                higher=False,
+            ),
+        )  # fmt: skip
+        for key, label in (("brier", "Brier"), ("log_loss", "log-loss")):
+            add(
+                suite, seed, "calibration",
+                _check(
+                    f"{label} @50% below every cost baseline",
+                    meths["engine"]["checkpoints"]["0.50"][key],
+                    best_baseline(meths, "0.50", key),
+                    higher=False,
+                ),
+            )  # fmt: skip
+    return rows
+
+
+def pooled_reliability(report: dict[str, Any], variant: str, meth: str) -> dict[str, list[float]]:
+    """A method's reliability sums added over every generated suite and seed (THÖR apart)."""
+    total: dict[str, list[float]] = {}
+    for suite, _seed, sec in sections(report):
+        v = sec["variants"].get(variant)
+        if suite == "thor" or v is None or meth not in v["methods"]:
+            continue
+        for key, vals in v["methods"][meth]["reliability"].items():
+            total[key] = [
+                a + b for a, b in zip(total.get(key, [0.0] * len(vals)), vals, strict=True)
+            ]
+    return total
+
+
+def expected_calibration_error(bins: dict[str, list[float]]) -> float | None:
+    """``Σ_b (n_b / n) |accuracy_b − confidence_b|`` of :func:`pooled_reliability` sums."""
+    n = sum(bins.get("count", []))
+    if not n:
+        return None
+    return sum(abs(k - c) for c, k in zip(bins["confidence"], bins["credit"], strict=True)) / float(
+        n
+    )

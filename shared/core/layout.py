@@ -12,8 +12,11 @@ Conventions (see ``docs/model.md``):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+import weakref
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Generic, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -25,6 +28,7 @@ BLOCKED_CHAR = "#"
 
 BoolGrid = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.int64]
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -50,6 +54,14 @@ class Layout:
         goals: The goal hypotheses, in output order.
         cell_size_m: Side of one square cell, metres.
         origin_m: ``(x, y)`` metres of the south-west corner of cell ``(0, 0)``.
+        cells: ``(C, 2)`` int, the ``(x, y)`` of every free cell, in cell-index order
+            (derived from ``free``).
+        cell_index: ``(H, W)`` int, the index of each free cell, ``-1`` on blocked cells
+            (derived from ``free``).
+
+    Tables derived from a layout that other modules compute (distances, lines of sight, ...)
+    are kept by :class:`PerLayout`, outside the record: a layout made with
+    ``dataclasses.replace`` derives everything afresh.
     """
 
     name: str
@@ -57,7 +69,8 @@ class Layout:
     goals: tuple[Goal, ...]
     cell_size_m: float = 1.0
     origin_m: tuple[float, float] = (0.0, 0.0)
-    _cache: dict[str, object] = field(default_factory=dict, repr=False, compare=False)
+    cells: IntArray = field(init=False, repr=False, compare=False)
+    cell_index: IntArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         free = np.array(self.free, dtype=bool, copy=True)
@@ -67,6 +80,14 @@ class Layout:
         object.__setattr__(self, "free", free)
         if not free.any():
             raise ValueError("layout has no free cells")
+        ys, xs = np.nonzero(free)
+        cells = np.stack([xs, ys], axis=1).astype(np.int64)
+        cells.setflags(write=False)
+        object.__setattr__(self, "cells", cells)
+        index = np.full(free.shape, -1, dtype=np.int64)
+        index[ys, xs] = np.arange(len(cells))
+        index.setflags(write=False)
+        object.__setattr__(self, "cell_index", index)
         if not np.isfinite(self.cell_size_m) or self.cell_size_m <= 0:
             raise ValueError(f"cell_size_m must be a positive number, got {self.cell_size_m}")
         if len(self.origin_m) != 2 or not all(np.isfinite(v) for v in self.origin_m):
@@ -115,29 +136,6 @@ class Layout:
         return self.in_bounds(x, y) and bool(self.free[y, x])
 
     # -- indexing --------------------------------------------------------------------------
-    @property
-    def cells(self) -> IntArray:
-        """``(C, 2)`` int, the ``(x, y)`` of every free cell, in cell-index order."""
-        cached = self._cache.get("cells")
-        if cached is None:
-            ys, xs = np.nonzero(self.free)
-            cached = np.stack([xs, ys], axis=1).astype(np.int64)
-            cached.setflags(write=False)
-            self._cache["cells"] = cached
-        return cached  # type: ignore[return-value]
-
-    @property
-    def cell_index(self) -> IntArray:
-        """``(H, W)`` int, the index of each free cell, ``-1`` on blocked cells."""
-        cached = self._cache.get("cell_index")
-        if cached is None:
-            cached = np.full(self.free.shape, -1, dtype=np.int64)
-            cells = self.cells
-            cached[cells[:, 1], cells[:, 0]] = np.arange(len(cells))
-            cached.setflags(write=False)
-            self._cache["cell_index"] = cached
-        return cached  # type: ignore[return-value]
-
     @property
     def n_cells(self) -> int:
         """Number of free cells ``C``."""
@@ -219,24 +217,44 @@ def format_grid(free: BoolGrid) -> list[str]:
     return ["".join(FREE_CHAR if v else BLOCKED_CHAR for v in row) for row in free[::-1]]
 
 
+class PerLayout(Generic[T]):
+    """A table derived from a layout, computed on first use and kept while the layout lives.
+
+    Used as a decorator on ``f(layout) -> table``. Tables are keyed by the layout object (a
+    :class:`Layout` compares by identity), so nothing is written into the frozen record and a
+    layout made with ``dataclasses.replace`` gets tables of its own. Callers must not modify a
+    returned table (the arrays are read-only).
+    """
+
+    def __init__(self, compute: Callable[[Layout], T]) -> None:
+        self._compute = compute
+        self._memo: weakref.WeakKeyDictionary[Layout, T] = weakref.WeakKeyDictionary()
+        functools.update_wrapper(self, compute)
+
+    def __call__(self, layout: Layout) -> T:
+        try:
+            return self._memo[layout]
+        except KeyError:
+            value = self._memo[layout] = self._compute(layout)
+            return value
+
+
+@PerLayout
 def neighbour_table(layout: Layout) -> IntArray:
     """``(C, 4)`` int: the free neighbour of each cell for ``up, down, left, right``, or -1."""
-    cached = layout._cache.get("neighbours")
-    if cached is None:
-        cells = layout.cells
-        idx = layout.cell_index
-        table = np.full((layout.n_cells, 4), -1, dtype=np.int64)
-        for a, (dx, dy) in enumerate(((0, 1), (0, -1), (-1, 0), (1, 0))):
-            nx = cells[:, 0] + dx
-            ny = cells[:, 1] + dy
-            ok = (nx >= 0) & (nx < layout.width) & (ny >= 0) & (ny < layout.height)
-            table[ok, a] = idx[ny[ok], nx[ok]]
-        table.setflags(write=False)
-        layout._cache["neighbours"] = table
-        cached = table
-    return cached  # type: ignore[return-value]
+    cells = layout.cells
+    idx = layout.cell_index
+    table = np.full((layout.n_cells, 4), -1, dtype=np.int64)
+    for a, (dx, dy) in enumerate(((0, 1), (0, -1), (-1, 0), (1, 0))):
+        nx = cells[:, 0] + dx
+        ny = cells[:, 1] + dy
+        ok = (nx >= 0) & (nx < layout.width) & (ny >= 0) & (ny < layout.height)
+        table[ok, a] = idx[ny[ok], nx[ok]]
+    table.setflags(write=False)
+    return table
 
 
+@PerLayout
 def diagonal_neighbour_table(layout: Layout) -> IntArray:
     """``(C, 4)`` int: the free diagonal neighbour of each cell for ``up_right, up_left,
     down_right, down_left``, or -1.
@@ -244,20 +262,16 @@ def diagonal_neighbour_table(layout: Layout) -> IntArray:
     A diagonal neighbour counts only when both cells it passes between are free too (no corner
     cutting), as in the Moving AI benchmarks' octile grids.
     """
-    cached = layout._cache.get("diagonal_neighbours")
-    if cached is None:
-        nbr = neighbour_table(layout)
-        up, down, left, right = nbr[:, 0], nbr[:, 1], nbr[:, 2], nbr[:, 3]
-        table = np.full((layout.n_cells, 4), -1, dtype=np.int64)
-        for a, (vert, horiz, h_idx) in enumerate(
-            ((up, right, 3), (up, left, 2), (down, right, 3), (down, left, 2))
-        ):
-            ok = (vert >= 0) & (horiz >= 0)
-            # the diagonal cell is the horizontal neighbour of the vertical neighbour
-            target = np.full(layout.n_cells, -1, dtype=np.int64)
-            target[ok] = nbr[vert[ok], h_idx]
-            table[:, a] = target
-        table.setflags(write=False)
-        layout._cache["diagonal_neighbours"] = table
-        cached = table
-    return cached  # type: ignore[return-value]
+    nbr = neighbour_table(layout)
+    up, down, left, right = nbr[:, 0], nbr[:, 1], nbr[:, 2], nbr[:, 3]
+    table = np.full((layout.n_cells, 4), -1, dtype=np.int64)
+    for a, (vert, horiz, h_idx) in enumerate(
+        ((up, right, 3), (up, left, 2), (down, right, 3), (down, left, 2))
+    ):
+        ok = (vert >= 0) & (horiz >= 0)
+        # the diagonal cell is the horizontal neighbour of the vertical neighbour
+        target = np.full(layout.n_cells, -1, dtype=np.int64)
+        target[ok] = nbr[vert[ok], h_idx]
+        table[:, a] = target
+    table.setflags(write=False)
+    return table

@@ -34,6 +34,7 @@ from shared.core.layout import (
     N_HEADINGS,
     IntArray,
     Layout,
+    PerLayout,
     diagonal_neighbour_table,
     neighbour_table,
 )
@@ -57,13 +58,14 @@ def move_table(layout: Layout, connectivity: int = 4) -> IntArray:
     where blocked (a diagonal also where it would cut a corner)."""
     if connectivity == 4:
         return neighbour_table(layout)
-    cached = layout._cache.get("moves8")
-    if cached is None:
-        table = np.hstack([neighbour_table(layout), diagonal_neighbour_table(layout)])
-        table.setflags(write=False)
-        layout._cache["moves8"] = table
-        cached = table
-    return cached  # type: ignore[return-value]
+    return _moves8(layout)
+
+
+@PerLayout
+def _moves8(layout: Layout) -> IntArray:
+    table = np.hstack([neighbour_table(layout), diagonal_neighbour_table(layout)])
+    table.setflags(write=False)
+    return table
 
 
 def move_lengths(connectivity: int = 4) -> FloatArray:
@@ -80,9 +82,12 @@ def distance_fields(layout: Layout, connectivity: int = 4) -> npt.NDArray[np.int
     """
     if connectivity == 8:
         return _octile_fields(layout)
-    cached = layout._cache.get("distance")
-    if cached is not None:
-        return cached  # type: ignore[return-value]
+    return _step_fields(layout)
+
+
+@PerLayout
+def _step_fields(layout: Layout) -> IntArray:
+    """``(G, C)`` int steps (breadth-first over :func:`neighbour_table`)."""
     nbr = neighbour_table(layout)
     dist = np.full((len(layout.goals), layout.n_cells), UNREACHABLE, dtype=np.int64)
     for g, start in enumerate(layout.goal_cells):
@@ -97,15 +102,12 @@ def distance_fields(layout: Layout, connectivity: int = 4) -> npt.NDArray[np.int
             dist[g, cand] = step
             frontier = cand
     dist.setflags(write=False)
-    layout._cache["distance"] = dist
     return dist
 
 
+@PerLayout
 def _octile_fields(layout: Layout) -> FloatArray:
     """``(G, C)`` float octile distances (Dijkstra over :func:`move_table` with connectivity 8)."""
-    cached = layout._cache.get("distance8")
-    if cached is not None:
-        return cached  # type: ignore[return-value]
     moves = move_table(layout, 8)
     lengths = move_lengths(8)
     dist = np.full((len(layout.goals), layout.n_cells), float(UNREACHABLE))
@@ -127,7 +129,6 @@ def _octile_fields(layout: Layout) -> FloatArray:
                     d[v] = dv
                     heapq.heappush(heap, (dv, v))
     dist.setflags(write=False)
-    layout._cache["distance8"] = dist
     return dist
 
 

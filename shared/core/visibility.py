@@ -21,7 +21,7 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
-from shared.core.layout import N_HEADINGS, BoolGrid, Layout
+from shared.core.layout import N_HEADINGS, BoolGrid, Layout, PerLayout
 from shared.core.params import ModelParams
 
 ANGLE_TOL = 1e-9
@@ -85,14 +85,12 @@ def line_of_sight(free: BoolGrid, x0: int, y0: int, x1: int, y1: int) -> bool:
     return True
 
 
+@PerLayout
 def los_matrix(layout: Layout) -> npt.NDArray[np.bool_]:
     """``(C, C)`` bool, ``los[p, u]``: the centre of free cell ``u`` is unoccluded from ``p``.
 
-    Vectorised over all source cells for each offset; symmetric; memoised on the layout.
+    Vectorised over all source cells for each offset; symmetric; computed once per layout.
     """
-    cached = layout._cache.get("los")
-    if cached is not None:
-        return cached  # type: ignore[return-value]
     cells = layout.cells
     idx = layout.cell_index
     blocked = ~layout.free
@@ -125,7 +123,6 @@ def los_matrix(layout: Layout) -> npt.NDArray[np.bool_]:
     los |= los.T
     np.fill_diagonal(los, True)
     los.setflags(write=False)
-    layout._cache["los"] = los
     return los
 
 

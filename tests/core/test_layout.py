@@ -88,3 +88,28 @@ def test_fingerprint_changes_with_geometry_and_goals() -> None:
     c = layout_from_rows(["...", "..."], {"a": (1, 0)})
     assert len({a.fingerprint(), b.fingerprint(), c.fingerprint()}) == 3
     assert a.fingerprint() == layout_from_rows(["...", "..."], {"a": (0, 0)}).fingerprint()
+
+
+def test_a_replaced_layout_derives_its_own_tables() -> None:
+    """``dataclasses.replace`` makes a new layout: nothing derived from the old one (cells,
+    neighbours, distances, lines of sight) may leak into it."""
+    from dataclasses import replace
+
+    from shared.core.planning import distance_fields, move_table
+    from shared.core.visibility import los_matrix
+
+    old = layout_from_rows(["....", "....", "...."], {"g": (0, 0)})
+    for conn in (4, 8):  # fill every derived table of the old layout first
+        distance_fields(old, conn)
+        move_table(old, conn)
+    los_matrix(old)
+    new = replace(old, free=parse_grid(["....", ".##.", "...."]))
+    fresh = layout_from_rows(["....", ".##.", "...."], {"g": (0, 0)})
+    assert new.n_cells == fresh.n_cells == 10
+    assert np.array_equal(new.cell_index, fresh.cell_index)
+    assert np.array_equal(neighbour_table(new), neighbour_table(fresh))
+    for conn in (4, 8):
+        assert np.array_equal(distance_fields(new, conn), distance_fields(fresh, conn))
+        assert np.array_equal(move_table(new, conn), move_table(fresh, conn))
+    assert np.array_equal(los_matrix(new), los_matrix(fresh))
+    assert distance_fields(old).shape == (1, 12)  # the old layout keeps its own

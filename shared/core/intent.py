@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -36,6 +37,78 @@ OBSERVATION_MEMO = 1 << 18
 """At most this many memoised observations per model (tens of MB)."""
 
 
+class StepLookup:
+    """What one recognised action means on fixed tables, memoised per ``(state, action)``.
+
+    Pure functions of the tables (the hot path of online tracking), so each is computed once
+    per model; at most :data:`OBSERVATION_MEMO` entries are kept of each kind. One per
+    :class:`IntentModel`, which creates it.
+    """
+
+    def __init__(self, layout: Layout, tables: PolicyTables, hmm: HmmParams) -> None:
+        self._layout, self._tables, self._hmm = layout, tables, hmm
+        self._observations: dict[tuple[int, int], Observation] = {}
+        self._likelihoods: dict[tuple[int, int], tuple[Observation, FloatArray, FloatArray]] = {}
+
+    def observation(self, state: int, action: Action) -> Observation:
+        """:func:`observe_state` of the tables."""
+        key = (state, int(action))
+        memo = self._observations
+        obs = memo.get(key)
+        if obs is None:
+            obs = observe_state(self._tables.q, self._tables.reachable, state, action)
+            if len(memo) < OBSERVATION_MEMO:
+                memo[key] = obs
+        return obs
+
+    @cached_property
+    def _planning(self) -> dict[str, npt.NDArray[np.generic]]:
+        """The planning mode's per-state tables, built on first use."""
+        q, p = self._tables.q, self._hmm
+        avail = available_table(self._layout, q.shape[2])
+        return {
+            "n_available": avail.sum(axis=1),
+            "unknown": unknown_table(avail, p.course_rationality),
+            "log_z": log_normalisers(q, avail, p.rationality),
+            "log_z_turn": log_normalisers(q, avail, p.turn_rationality),
+        }
+
+    def likelihood(self, state: int, action: Action) -> tuple[Observation, FloatArray, FloatArray]:
+        """:func:`~shared.core.inverse.action_likelihoods` of the tables, with the observation
+        (one look-up per step in the planning mode).
+
+        Returns:
+            ``(observation, likelihood, shown)``: :meth:`observation`, the ``(N+2,)``
+            likelihoods and the same normalised to sum 1.
+
+        Raises:
+            ValueError: when the action cannot be carried out in the state (a move into a
+                rack).
+        """
+        key = (state, int(action))
+        memo = self._likelihoods
+        got = memo.get(key)
+        if got is None:
+            tabs, p, a, tables = self._planning, self._hmm, int(action), self._tables
+            unknown = float(tabs["unknown"][state, a])
+            if not unknown > 0.0:
+                raise ValueError(f"action {action.wire_name} is not available in state {state}")
+            turn = action in (Action.TURN_CW, Action.TURN_CCW)
+            row = action_likelihoods(
+                tables.q[:, state, a],
+                tabs["log_z_turn" if turn else "log_z"][:, state],  # type: ignore[arg-type]
+                tables.reachable[:, state // N_HEADINGS],
+                p.turn_rationality if turn else p.rationality,
+                unknown,
+                int(tabs["n_available"][state]),
+            )
+            obs = observe_state(tables.q, tables.reachable, state, action)
+            got = (obs, row, row / row.sum())
+            if len(memo) < OBSERVATION_MEMO:
+                memo[key] = got
+        return got
+
+
 @dataclass(frozen=True, eq=False)
 class IntentModel:
     """Everything fixed while tracking on one layout.
@@ -48,6 +121,8 @@ class IntentModel:
         transition: ``(N+2, N+2)`` HMM transition matrix (derived).
         reset: ``(N+2,)`` reset distribution of the ``"planning"`` mode (derived; also its
             initial belief).
+        lookup: The per-``(state, action)`` results of the tables, memoised (derived: one
+            per model, so a model made with ``dataclasses.replace`` starts a memo of its own).
     """
 
     layout: Layout
@@ -56,15 +131,7 @@ class IntentModel:
     tracking: TrackingParams = field(default_factory=TrackingParams)
     transition: FloatArray = field(init=False, repr=False)
     reset: FloatArray = field(init=False, repr=False)
-    _observations: dict[tuple[int, int], Observation] = field(
-        default_factory=dict, init=False, repr=False, compare=False
-    )
-    _likelihoods: dict[tuple[int, int], tuple[Observation, FloatArray, FloatArray]] = field(
-        default_factory=dict, init=False, repr=False, compare=False
-    )
-    _planning: dict[str, npt.NDArray[np.generic]] = field(
-        default_factory=dict, init=False, repr=False, compare=False
-    )
+    lookup: StepLookup = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.tables.goal_ids != self.layout.goal_ids:
@@ -81,6 +148,7 @@ class IntentModel:
         r = reset_distribution(len(self.layout.goals), self.hmm)
         r.setflags(write=False)
         object.__setattr__(self, "reset", r)
+        object.__setattr__(self, "lookup", StepLookup(self.layout, self.tables, self.hmm))
 
     @property
     def connectivity(self) -> int:
@@ -192,66 +260,17 @@ def update_belief(
 
 
 def observation_of(model: IntentModel, state: int, action: Action) -> Observation:
-    """:func:`observe_state` of the model's tables, memoised per ``(state, action)`` (a pure
-    function of fixed tables; the hot path of online tracking)."""
-    key = (state, int(action))
-    memo = model._observations
-    obs = memo.get(key)
-    if obs is None:
-        obs = observe_state(model.tables.q, model.tables.reachable, state, action)
-        if len(memo) < OBSERVATION_MEMO:
-            memo[key] = obs
-    return obs
-
-
-def _planning_tables(model: IntentModel) -> dict[str, npt.NDArray[np.generic]]:
-    """The planning mode's per-state tables, built on first use, once per model."""
-    tabs = model._planning
-    if not tabs:
-        q, p = model.tables.q, model.hmm
-        avail = available_table(model.layout, q.shape[2])
-        tabs["n_available"] = avail.sum(axis=1)
-        tabs["unknown"] = unknown_table(avail, p.course_rationality)
-        tabs["log_z"] = log_normalisers(q, avail, p.rationality)
-        tabs["log_z_turn"] = log_normalisers(q, avail, p.turn_rationality)
-    return tabs
+    """:func:`observe_state` of the model's tables, memoised per ``(state, action)``
+    (:meth:`StepLookup.observation`)."""
+    return model.lookup.observation(state, action)
 
 
 def likelihood_of(
     model: IntentModel, state: int, action: Action
 ) -> tuple[Observation, FloatArray, FloatArray]:
     """:func:`~shared.core.inverse.action_likelihoods` of the model's tables, memoised per
-    ``(state, action)`` with the observation (one look-up per step in the planning mode).
-
-    Returns:
-        ``(observation, likelihood, shown)``: :func:`observation_of`, the ``(N+2,)``
-        likelihoods and the same normalised to sum 1.
-
-    Raises:
-        ValueError: when the action cannot be carried out in the state (a move into a rack).
-    """
-    key = (state, int(action))
-    memo = model._likelihoods
-    got = memo.get(key)
-    if got is None:
-        tabs, p, a = _planning_tables(model), model.hmm, int(action)
-        unknown = float(tabs["unknown"][state, a])
-        if not unknown > 0.0:
-            raise ValueError(f"action {action.wire_name} is not available in state {state}")
-        turn = action in (Action.TURN_CW, Action.TURN_CCW)
-        row = action_likelihoods(
-            model.tables.q[:, state, a],
-            tabs["log_z_turn" if turn else "log_z"][:, state],  # type: ignore[arg-type]
-            model.tables.reachable[:, state // N_HEADINGS],
-            p.turn_rationality if turn else p.rationality,
-            unknown,
-            int(tabs["n_available"][state]),
-        )
-        obs = observe_state(model.tables.q, model.tables.reachable, state, action)
-        got = (obs, row, row / row.sum())
-        if len(memo) < OBSERVATION_MEMO:
-            memo[key] = got
-    return got
+    ``(state, action)`` with the observation (:meth:`StepLookup.likelihood`)."""
+    return model.lookup.likelihood(state, action)
 
 
 def hold_belief(

@@ -121,3 +121,24 @@ def test_forward_inference_equals_the_forward_filter_baseline(model: IntentModel
     # same observations, different inference: the probabilities differ somewhere
     assert [e.observation.tolist() for e in ests] == [v.observation.tolist() for v in vit]
     assert not np.allclose([e.probabilities for e in ests], [v.probabilities for v in vit])
+
+
+def test_a_replaced_model_looks_up_its_own_tables(model: IntentModel) -> None:
+    """The observation memo belongs to one model: a model made with ``dataclasses.replace``
+    (other tables, other HMM constants) never answers from the old model's entries."""
+    from dataclasses import replace
+
+    from shared.core.actions import Action
+    from shared.core.intent import likelihood_of, observation_of
+    from shared.core.observation import observe_state
+
+    state = LAY.state_of(2, 0, 0)
+    first = observation_of(model, state, Action.RIGHT).o.copy()
+    flipped = replace(model.tables, q=-model.tables.q)
+    other = replace(model, tables=flipped)
+    assert other.lookup is not model.lookup
+    want = observe_state(flipped.q, flipped.reachable, state, Action.RIGHT).o
+    assert np.array_equal(observation_of(other, state, Action.RIGHT).o, want)
+    assert np.array_equal(observation_of(model, state, Action.RIGHT).o, first)
+    planning = replace(model, hmm=HmmParams(inference="planning"))
+    assert likelihood_of(planning, state, Action.RIGHT)[1].shape == (len(LAY.goals) + 2,)

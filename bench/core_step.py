@@ -8,9 +8,9 @@ and seeded walks between random free points at 1.2 m/s, sampled at 2.5 Hz with 5
 and no heading (taken from the motion, as for THÖR). The same poses go through
 ``shared.core.intent.advance`` with the tables of ``ModelParams()`` (4-connected, the paper)
 and of ``ModelParams(connectivity=8)``, each with the paper's Viterbi and with the planning
-mode; tables are built first and not timed. Printed: poses, steps, microseconds per pose
-(median of 5 passes) and, measured in the same run, the 8- / 4-connected ratio and each
-connectivity's planning / Viterbi ratio.
+mode; tables are built first (and kept as the policy cache stores them) and not timed.
+Printed: poses, steps, microseconds per pose (median of 5 passes) and, measured in the same
+run, the 8- / 4-connected ratio and each connectivity's planning / Viterbi ratio.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from shared.core.layout import Goal, Layout  # noqa: E402
 from shared.core.motion import Pose  # noqa: E402
 from shared.core.params import HmmParams, ModelParams  # noqa: E402
 from shared.fast.build import build_policy_fast  # noqa: E402
+from shared.policy_store import as_stored, policy_key  # noqa: E402
 
 CELL_M = 0.5
 SPEED_MPS = 1.2
@@ -103,7 +104,9 @@ def main() -> None:
     per_pose: dict[tuple[int, str], float] = {}
     print(f"{'connectivity':>12}{'inference':>10}{'poses':>8}{'steps':>8}{'us/pose':>10}")
     for conn in (4, 8):
-        tables = build_policy_fast(layout, ModelParams(connectivity=conn))
+        params = ModelParams(connectivity=conn)
+        # the tables as the policy cache stores and serves them (what the tracker computes with)
+        tables = as_stored(build_policy_fast(layout, params), policy_key(layout, params), params)
         for inference in ("viterbi", "planning"):
             hmm = HmmParams(inference=inference)
             run(IntentModel(layout, tables, hmm), walk_list[:2])  # warm the code paths

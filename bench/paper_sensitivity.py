@@ -21,6 +21,7 @@ from shared.core.intent import IntentModel, advance, new_track  # noqa: E402
 from shared.core.policy import build_policy  # noqa: E402
 from shared.estimate_record import estimate_record  # noqa: E402
 from shared.layout_file import load_layout  # noqa: E402
+from shared.policy_store import as_stored, policy_key  # noqa: E402
 from shared.trajectory_file import read_trajectory  # noqa: E402
 
 EPS_R = (0.1, 0.5, 1.0, 2.0, 2.5, 3.0, 3.5, 4.0)
@@ -33,6 +34,7 @@ def claims_held(eps_r: float, gamma: float) -> tuple[int, float]:
     start = time.perf_counter()
     tables = build_policy(loaded.layout, params)
     seconds = time.perf_counter() - start
+    tables = as_stored(tables, policy_key(loaded.layout, params), params)  # as served
     model = IntentModel(loaded.layout, tables, loaded.hmm, loaded.tracking)
     track, records = new_track(model), []
     for row in read_trajectory(ROOT / "examples/paper/trajectory.csv"):

@@ -275,7 +275,8 @@ class PolicyCache:
 
     def get_or_build(self, layout: Layout, params: ModelParams, build: Any) -> CacheResult:
         """Load the tables of ``(layout, params)``, or build them with ``build(layout, params)``
-        and store them. A corrupt file is rebuilt, never served."""
+        and store them. A corrupt file is rebuilt, never served. Either way the tables are
+        returned as stored (float32 where no decision changes, :func:`as_stored`)."""
         key = policy_key(layout, params)
         path = self.path_for(key)
         reason = None
@@ -287,6 +288,6 @@ class PolicyCache:
                 reason = f"{path}: tables do not match the layout's goals or states"
             except PolicyStoreError as exc:
                 reason = str(exc)
-        tables = build(layout, params)
-        nbytes = save_tables(path, tables, key, params)
-        return CacheResult(tables, key, path, False, nbytes, reason)
+        nbytes = save_tables(path, build(layout, params), key, params)
+        # what was built, exactly as the file holds it: a miss and a hit return the same numbers
+        return CacheResult(load_tables(path, expect_key=key), key, path, False, nbytes, reason)

@@ -8,6 +8,7 @@ from shared.core.policy import build_policy
 from shared.policy_store import (
     PolicyCache,
     PolicyStoreError,
+    as_stored,
     float32_is_safe,
     load_tables,
     policy_key,
@@ -87,12 +88,28 @@ def test_cache_builds_once_and_rebuilds_corrupt_files(tmp_path: Path) -> None:
     first = cache.get_or_build(LAY, ModelParams(), build)
     second = cache.get_or_build(LAY, ModelParams(), build)
     assert (first.cached, second.cached, len(calls)) == (False, True, 1)
-    assert np.allclose(first.tables.q, second.tables.q, rtol=1e-6)
     first.path.write_bytes(first.path.read_bytes()[:-1] + b"\x00")
     third = cache.get_or_build(LAY, ModelParams(), build)
     assert not third.cached and len(calls) == 2
     assert third.rebuilt_reason is not None and "checksum" in third.rebuilt_reason
     assert load_tables(third.path).iterations == first.tables.iterations
+
+
+def test_a_miss_and_a_hit_return_the_same_stored_tables(tmp_path: Path) -> None:
+    """The tables a build returns are the stored ones (float32-rounded where safe), so what is
+    computed with them does not depend on whether the cache had them."""
+    cache = PolicyCache(tmp_path)
+    built = build_policy(LAY, ModelParams())
+    miss = cache.get_or_build(LAY, ModelParams(), lambda lay, params: built)
+    hit = cache.get_or_build(LAY, ModelParams(), lambda lay, params: built)
+    assert (miss.cached, hit.cached) == (False, True)
+    assert float32_is_safe(built.q)  # stored as float32: rounding changes the values
+    assert not np.array_equal(built.q, built.q.astype(np.float32))
+    stored = as_stored(built, miss.key, ModelParams())
+    for name in ("q", "v", "theta_goal", "reachable"):
+        assert np.array_equal(getattr(miss.tables, name), getattr(hit.tables, name)), name
+        assert np.array_equal(getattr(miss.tables, name), getattr(stored, name)), name
+        assert getattr(miss.tables, name).dtype == getattr(hit.tables, name).dtype, name
 
 
 def test_float32_check() -> None:

@@ -137,7 +137,11 @@ def test_warehouse_suite_and_report(small_warehouse: Layout, tmp_path: Path) -> 
     }
     assert "not found" in report["thor"]["skipped"]
     text = report_markdown(report, "g99")
-    assert "Skipped" in text and "| engine | g99 |" in text and "| ideal observer | - |" in text
+    assert (
+        "Skipped" in text
+        and "| engine | g99 |" in text
+        and "| ideal observer | on g99's steps |" in text
+    )
     assert "Floors, aims and calibration of `g99`" in text
     json.dumps(report)
     plot_accuracy(report, tmp_path / "a.png")
@@ -199,12 +203,17 @@ def test_change_scores_on_a_hand_made_walk() -> None:
 
 
 def test_the_documented_evaluation_command_parses() -> None:
-    """The one command at the top of docs/evaluation.md names only valid settings, and its
-    8-connected variants set what their names say."""
+    """The commands in docs/evaluation.md name only valid settings: the one at the top runs the
+    three profiles over several seeds, and the variant sweep's 8-connected variants set what
+    their names say."""
     import re
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "evaluation.md").read_text()
-    block = doc.split("```", 2)[1]
+    blocks = doc.split("```")[1::2]
+    top = parse_variants([], re.findall(r"--variant (\S+)", blocks[0]))
+    assert "aislesight evaluate all" in blocks[0] and blocks[0].count("--seed") >= 3
+    assert top["planning"].hmm.inference == "planning" and top["open-floor"].hmm.window == 8
+    block = next(b for b in blocks if "--variant c8:" in b)
     assert "aislesight evaluate all" in block
     variants = re.findall(r"--variant (\S+)", block)
     parsed = parse_variants([], variants)

@@ -22,12 +22,12 @@ def _accuracy_table(variants: dict[str, Any]) -> list[str]:
     head += ["conv. median", "never", "Brier @50%", "log-loss @50%"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for meth in ALL_METHODS:
-        for vi, (vname, v) in enumerate(variants.items()):
-            if meth not in v["methods"] or (meth == IDEAL and vi > 0):
-                continue  # the ideal observer does not depend on the variant
+        for vname, v in variants.items():
+            if meth not in v["methods"]:
+                continue  # the ideal observer is scored on each variant's own steps
             sc = v["methods"][meth]
             cps = sc["checkpoints"]
-            row = [METHOD_LABELS[meth], "-" if meth == IDEAL else vname]
+            row = [METHOD_LABELS[meth], f"on {vname}'s steps" if meth == IDEAL else vname]
             row += [_num(cps[f"{f:.2f}"]["top1"]) for f in CHECKPOINTS]
             row += [
                 _num(sc["convergence"]["median"], 2),
@@ -102,12 +102,12 @@ def warehouse_markdown(section: dict[str, Any]) -> list[str]:
     ]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for meth in ALL_METHODS:
-        for vi, (vname, v) in enumerate(section["variants"].items()):
-            if meth not in v["change_of_mind"] or (meth == IDEAL and vi > 0):
+        for vname, v in section["variants"].items():
+            if meth not in v["change_of_mind"]:
                 continue
             irr = v["irrational"].get(meth)
             ch = v["change_of_mind"][meth]
-            row = [METHOD_LABELS[meth], "-" if meth == IDEAL else vname]
+            row = [METHOD_LABELS[meth], f"on {vname}'s steps" if meth == IDEAL else vname]
             if irr is None:
                 row += ["n/a"] * 4
             else:
@@ -142,9 +142,10 @@ def summary_markdown(report: dict[str, Any], recommended: str | None) -> list[st
         for meth in ALL_METHODS:
             for vi, (vname, v) in enumerate(sec["variants"].items()):
                 meths = v["methods"]
-                if meth not in meths or (meth in (*BASELINES, IDEAL, "forward") and vi > 0):
+                if meth not in meths or (meth in (*BASELINES, "forward") and vi > 0):
                     continue
-                row = [suite, seed, METHOD_LABELS[meth], "-" if meth == IDEAL else vname]
+                label = f"on {vname}'s steps" if meth == IDEAL else vname
+                row = [suite, seed, METHOD_LABELS[meth], label]
                 for cp in summary.CP:
                     share = summary.share_of_ideal(meths, meth, cp)
                     extra = "" if share is None or meth == IDEAL else f" ({share:.2f})"

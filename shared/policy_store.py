@@ -158,17 +158,18 @@ def _decode(data: bytes, source: str) -> tuple[PolicyTables, dict[str, Any]]:
             arrays[e["name"]] = np.frombuffer(raw, dtype=e["dtype"]).reshape(e["shape"])
         shape = tuple(header["reachable_shape"])
         reachable = np.unpackbits(arrays["reachable"])[: int(np.prod(shape))].astype(bool)
+        tables = PolicyTables(
+            goal_ids=tuple(header["goal_ids"]),
+            q=arrays["q"].astype(np.float64),
+            v=arrays["v"].astype(np.float64),
+            reachable=reachable.reshape(shape),
+            theta_goal=arrays["theta_goal"].astype(np.float64),
+            iterations=int(header["iterations"]),
+            params=ModelParams(**header["params"]),
+            region_box=arrays["region_box"].copy() if "region_box" in arrays else None,
+        )
     except (KeyError, ValueError, TypeError) as exc:
         raise PolicyStoreError(f"{source}: malformed header: {exc}") from None
-    tables = PolicyTables(
-        goal_ids=tuple(header["goal_ids"]),
-        q=arrays["q"].astype(np.float64),
-        v=arrays["v"].astype(np.float64),
-        reachable=reachable.reshape(shape),
-        theta_goal=arrays["theta_goal"].astype(np.float64),
-        iterations=int(header["iterations"]),
-        region_box=arrays["region_box"].copy() if "region_box" in arrays else None,
-    )
     return tables, header
 
 

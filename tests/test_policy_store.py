@@ -110,6 +110,7 @@ def test_a_miss_and_a_hit_return_the_same_stored_tables(tmp_path: Path) -> None:
         assert np.array_equal(getattr(miss.tables, name), getattr(hit.tables, name)), name
         assert np.array_equal(getattr(miss.tables, name), getattr(stored, name)), name
         assert getattr(miss.tables, name).dtype == getattr(hit.tables, name).dtype, name
+    assert miss.tables.params == hit.tables.params == ModelParams()
 
 
 def test_float32_check() -> None:

@@ -8,7 +8,7 @@ from functools import cached_property
 import numpy as np
 import numpy.typing as npt
 
-from shared.core.actions import N_ACTIONS_8, Action
+from shared.core.actions import Action, n_actions
 from shared.core.hmm import (
     emission_row,
     forward_step,
@@ -29,7 +29,7 @@ from shared.core.inverse import (
 from shared.core.layout import N_HEADINGS, Layout
 from shared.core.motion import MotionState, Pose, Rejection, Step, ingest_pose
 from shared.core.observation import Observation, observe_state
-from shared.core.params import HmmParams, TrackingParams
+from shared.core.params import HmmParams, ModelParams, TrackingParams
 from shared.core.policy import PolicyTables
 
 FloatArray = npt.NDArray[np.float64]
@@ -65,7 +65,7 @@ class StepLookup:
     def _planning(self) -> dict[str, npt.NDArray[np.generic]]:
         """The planning mode's per-state tables, built on first use."""
         q, p = self._tables.q, self._hmm
-        avail = available_table(self._layout, q.shape[2])
+        avail = available_table(self._layout, n_actions(self._tables.params.connectivity))
         return {
             "n_available": avail.sum(axis=1),
             "unknown": unknown_table(avail, p.course_rationality),
@@ -151,9 +151,14 @@ class IntentModel:
         object.__setattr__(self, "lookup", StepLookup(self.layout, self.tables, self.hmm))
 
     @property
+    def params(self) -> ModelParams:
+        """The model parameters the tables were built with."""
+        return self.tables.params
+
+    @property
     def connectivity(self) -> int:
-        """Move connectivity of the tables: 4 (seven actions, the paper) or 8 (eleven)."""
-        return 8 if self.tables.q.shape[2] == N_ACTIONS_8 else 4
+        """Move connectivity of the model: 4 (seven actions, the paper) or 8 (eleven)."""
+        return self.tables.params.connectivity
 
     @property
     def state_names(self) -> tuple[str, ...]:

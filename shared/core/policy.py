@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from shared.core.actions import action_costs, slip_matrix
+from shared.core.actions import action_costs, n_actions, slip_matrix
 from shared.core.layout import Layout
 from shared.core.mdp import (
     Progress,
@@ -38,6 +38,8 @@ class PolicyTables:
         reachable: ``(G, C)`` bool, the goal can be reached from the cell.
         theta_goal: ``(G, S)`` float, average orientation of the visible path, radians.
         iterations: Value-iteration sweeps.
+        params: The model parameters the tables were built with (``A`` follows from their
+            ``connectivity``).
         region_box: Optional ``(G, C, 4)`` int bounding box ``(x_lo, x_hi, y_lo, y_hi)`` of each
             cell and its shortest-path region to each goal (what an incremental rebuild needs
             to know which orientations a change can reach); ``None`` when not recorded.
@@ -49,7 +51,16 @@ class PolicyTables:
     reachable: npt.NDArray[np.bool_]
     theta_goal: FloatArray
     iterations: int
+    params: ModelParams
     region_box: npt.NDArray[np.int16] | None = None
+
+    def __post_init__(self) -> None:
+        want = n_actions(self.params.connectivity)
+        if self.q.ndim != 3 or self.q.shape[2] != want:
+            raise ValueError(
+                f"q has shape {self.q.shape}; connectivity {self.params.connectivity} "
+                f"needs {want} actions"
+            )
 
     @property
     def n_states(self) -> int:
@@ -104,4 +115,5 @@ def build_policy(
         reachable=reachable_cells(layout),
         theta_goal=theta,
         iterations=result.iterations,
+        params=params,
     )

@@ -17,6 +17,8 @@ and cell are unchanged).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import numpy.typing as npt
 
@@ -115,12 +117,4 @@ def rebuild(
         theta[gn, _states(nc)] = old_tables.theta_goal[go, _states(oc)]
         box[gn, nc] = old_tables.region_box[go, oc]
     tables = build_policy(new, params, progress, theta_goal=theta, solver=value_iteration)
-    return PolicyTables(
-        goal_ids=tables.goal_ids,
-        q=tables.q,
-        v=tables.v,
-        reachable=tables.reachable,
-        theta_goal=tables.theta_goal,
-        iterations=tables.iterations,
-        region_box=box,
-    )
+    return replace(tables, region_box=box)

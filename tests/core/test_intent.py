@@ -142,3 +142,14 @@ def test_a_replaced_model_looks_up_its_own_tables(model: IntentModel) -> None:
     assert np.array_equal(observation_of(model, state, Action.RIGHT).o, first)
     planning = replace(model, hmm=HmmParams(inference="planning"))
     assert likelihood_of(planning, state, Action.RIGHT)[1].shape == (len(LAY.goals) + 2,)
+
+
+def test_the_model_carries_the_parameters_of_its_tables() -> None:
+    from dataclasses import replace
+
+    c8 = ModelParams(connectivity=8)
+    tables = build_policy(LAY, c8)
+    model = IntentModel(LAY, tables)
+    assert model.params == c8 and model.connectivity == 8
+    with pytest.raises(ValueError, match="needs 7 actions"):
+        replace(tables, params=ModelParams())

@@ -47,3 +47,13 @@ def test_core_does_no_io_or_clock_reads() -> None:
     for path in py_files("shared/core"):
         for no, line in enumerate(path.read_text().splitlines(), start=1):
             assert not banned.search(line), f"{path.relative_to(ROOT)}:{no}: {line.strip()}"
+
+
+def test_no_command_imports_another_command() -> None:
+    """What several commands share lives outside ``services/cli`` (``services/flags.py``,
+    ``services/session.py``); ``main.py`` alone composes the commands."""
+    for path in py_files("services/cli"):
+        if path.name in ("main.py", "__main__.py"):
+            continue
+        for name in imports_of(path):
+            assert not name.endswith("_cmd"), f"{path.relative_to(ROOT)} imports {name}"

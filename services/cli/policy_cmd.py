@@ -9,18 +9,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from services.flags import CACHE_DIR_ENV, cache_dir
 from shared.fast.build import build_policy_fast
 from shared.layout_file import LayoutFileError, load_layout
 from shared.policy_store import PolicyCache
-
-
-def default_cache_dir() -> Path:
-    """``$AISLESIGHT_CACHE_DIR``, else ``$XDG_CACHE_HOME/aislesight/policies``."""
-    env = os.environ.get("AISLESIGHT_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "aislesight" / "policies"
 
 
 def add_parser(sub: Any) -> None:
@@ -33,8 +25,7 @@ def add_parser(sub: Any) -> None:
         "--cache-dir",
         type=Path,
         default=None,
-        help="where tables are stored (default: $AISLESIGHT_CACHE_DIR or "
-        "~/.cache/aislesight/policies)",
+        help=f"where tables are stored (default: ${CACHE_DIR_ENV} or ~/.cache/aislesight/policies)",
     )
     b.add_argument("--no-progress", action="store_true", help="never draw a progress bar")
     b.set_defaults(run=run_build)
@@ -69,7 +60,7 @@ def run_build(args: argparse.Namespace) -> int:
     except LayoutFileError as exc:
         print(f"aislesight policy build: {exc}", file=sys.stderr)
         return 2
-    cache = PolicyCache(args.cache_dir or default_cache_dir())
+    cache = PolicyCache(cache_dir(args.cache_dir, os.environ))
     bar = _Bar(not args.no_progress)
     start = time.perf_counter()
     try:

@@ -12,9 +12,9 @@ from typing import Any
 
 import zenoh
 
-from services.cli.up_cmd import DEFAULT_LISTEN
+from services.flags import DEFAULT_LISTEN, add_zenoh_config, zenoh_config
 from services.process import stop_on_signals
-from services.session import ZENOH_CONFIG_ENV, router_config, zenoh_config_path
+from services.session import ZENOH_CONFIG_ENV, router_config
 
 
 def add_parser(sub: Any) -> None:
@@ -27,10 +27,9 @@ def add_parser(sub: Any) -> None:
         metavar="ENDPOINT",
         help=f"endpoint to listen on, repeatable (default {DEFAULT_LISTEN})",
     )
-    p.add_argument(
-        "--zenoh-config",
-        metavar="FILE",
-        help=f"zenoh configuration (JSON5; env {ZENOH_CONFIG_ENV}): TLS, authentication, access "
+    add_zenoh_config(
+        p,
+        f"zenoh configuration (JSON5; env {ZENOH_CONFIG_ENV}): TLS, authentication, access "
         "control; its mode, listen endpoints and scouting win over the flags",
     )
     p.set_defaults(run=run)
@@ -50,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     """Execute ``router``; returns when stopped."""
     listen = args.zenoh_listen or [DEFAULT_LISTEN]
     try:
-        config_file = zenoh_config_path(args.zenoh_config, os.environ)
+        config_file = zenoh_config(args.zenoh_config, os.environ)
     except ValueError as exc:
         print(f"aislesight router: {exc}", file=sys.stderr)
         return 2

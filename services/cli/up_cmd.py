@@ -18,14 +18,13 @@ from typing import Any
 import zenoh
 
 from services.cli.children import PREFIX, Children
-from services.cli.policy_cmd import default_cache_dir
 from services.cli.status_line import StackWatch, format_status
+from services.flags import DEFAULT_LISTEN, add_site, cache_dir
 from services.process import stop_on_signals
-from services.session import DEFAULT_ENDPOINT, router_config
+from services.session import router_config
 from shared.keys import KeySpace, root_for
 from shared.layout_file import LayoutFileError, load_layout
 
-DEFAULT_LISTEN = DEFAULT_ENDPOINT
 DEFAULT_LAYOUT = Path(__file__).resolve().parents[2] / "examples" / "paper" / "layout.json"
 DEFAULT_HTTP_HOST = "127.0.0.1"
 DEFAULT_HTTP_PORT = 8000
@@ -44,7 +43,7 @@ def add_parser(sub: Any) -> None:
         "--trackers", type=int, default=1, help="tracker processes sharing the workers (default 1)"
     )
     p.add_argument("--cache-dir", type=Path, help="policy files (default as `policy build`)")
-    p.add_argument("--site", help="site name: keys live under site/<name>/aislesight")
+    add_site(p)
     p.add_argument(
         "--http-host",
         default=os.environ.get("AISLESIGHT_GATEWAY_HTTP_HOST", DEFAULT_HTTP_HOST),
@@ -171,8 +170,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{PREFIX} {exc}", file=sys.stderr)
         return 2
     stop = stop_on_signals()
-    cache_dir = args.cache_dir or default_cache_dir()
-    children = Children(child_commands(args, cache_dir, os.getpid()))
+    cache = cache_dir(args.cache_dir, os.environ)
+    children = Children(child_commands(args, cache, os.getpid()))
     router = watch = None
     try:
         # children first: no process is forked while this process holds a zenoh session

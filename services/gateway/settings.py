@@ -24,7 +24,8 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
-from services.session import DEFAULT_ENDPOINT, ZENOH_CONFIG_ENV, zenoh_config_path
+from services.flags import CONNECT_ENV, DEFAULT_CONNECT, SITE_ENV
+from services.session import ZENOH_CONFIG_ENV, zenoh_config_path
 from shared.keys import KeySpace, check_id, root_for
 
 CommaList = Annotated[tuple[str, ...], NoDecode]
@@ -46,15 +47,15 @@ class GatewaySettings(BaseSettings):
     http_host: str = "127.0.0.1"
     http_port: int = Field(default=8000, ge=0, le=65535)
     zenoh_connect: CommaList = Field(
-        default=(DEFAULT_ENDPOINT,),
-        validation_alias=AliasChoices("zenoh_connect", "AISLESIGHT_ZENOH_CONNECT"),
+        default=(DEFAULT_CONNECT,),
+        validation_alias=AliasChoices("zenoh_connect", CONNECT_ENV),
         min_length=1,
     )
     zenoh_config: Path | None = Field(
         default=None, validation_alias=AliasChoices("zenoh_config", ZENOH_CONFIG_ENV)
     )
     """A zenoh configuration file, the base of the session's config (what it sets wins)."""
-    site: str | None = Field(default=None, validation_alias=AliasChoices("site", "AISLESIGHT_SITE"))
+    site: str | None = Field(default=None, validation_alias=AliasChoices("site", SITE_ENV))
     instance: str | None = None
     stale_after_s: float = Field(default=10.0, gt=0)
     history: int = Field(default=64, ge=1, le=10_000)
@@ -162,8 +163,7 @@ FLAGS: tuple[tuple[str, dict[str, Any]], ...] = (
         {
             "action": "append",
             "metavar": "ENDPOINT",
-            "help": f"router endpoint, repeatable (env AISLESIGHT_ZENOH_CONNECT; "
-            f"default {DEFAULT_ENDPOINT})",
+            "help": f"router endpoint, repeatable (env {CONNECT_ENV}; default {DEFAULT_CONNECT})",
         },
     ),
     (

@@ -7,15 +7,16 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from services.session import (
-    DEFAULT_ENDPOINT,
-    ZENOH_CONFIG_ENV,
-    default_instance,
-    zenoh_config_path,
+from services.flags import (
+    CACHE_DIR_ENV,
+    add_client_flags,
+    cache_dir,
+    connect_endpoints,
+    key_space,
+    zenoh_config,
 )
-from shared.keys import KeySpace, root_for
-
-DEFAULT_CONNECT = DEFAULT_ENDPOINT
+from services.session import default_instance
+from shared.keys import KeySpace
 
 
 @dataclass(frozen=True)
@@ -51,21 +52,8 @@ def parser() -> argparse.ArgumentParser:
         description="Register layouts, build their policy tables off the serving thread, "
         "and serve them on policy/{layout_id}.",
     )
-    p.add_argument(
-        "--zenoh-connect",
-        action="append",
-        metavar="ENDPOINT",
-        help=f"router endpoint, repeatable (env AISLESIGHT_ZENOH_CONNECT, comma-separated; "
-        f"default {DEFAULT_CONNECT})",
-    )
-    p.add_argument(
-        "--zenoh-config",
-        metavar="FILE",
-        help=f"zenoh configuration file (JSON5; env {ZENOH_CONFIG_ENV}): TLS, credentials and "
-        "other transport settings; what it sets wins over the other zenoh flags",
-    )
-    p.add_argument("--site", help="site name: keys live under site/<name>/aislesight")
-    p.add_argument("--cache-dir", type=Path, help="policy files (env AISLESIGHT_CACHE_DIR)")
+    add_client_flags(p)
+    p.add_argument("--cache-dir", type=Path, help=f"policy files (env {CACHE_DIR_ENV})")
     p.add_argument(
         "--layout",
         action="append",
@@ -85,24 +73,16 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
     p = parser()
     args = p.parse_args(argv)
     try:
-        zenoh_config = zenoh_config_path(args.zenoh_config, env)
+        config_file = zenoh_config(args.zenoh_config, env)
     except ValueError as exc:
         p.error(str(exc))
-    connect = args.zenoh_connect or [
-        e for e in env.get("AISLESIGHT_ZENOH_CONNECT", DEFAULT_CONNECT).split(",") if e
-    ]
-    cache = args.cache_dir or (
-        Path(env["AISLESIGHT_CACHE_DIR"])
-        if env.get("AISLESIGHT_CACHE_DIR")
-        else Path(env.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "aislesight" / "policies"
-    )
     return Settings(
-        connect=tuple(connect),
-        keys=KeySpace(root_for(args.site or env.get("AISLESIGHT_SITE") or None)),
-        cache_dir=cache,
+        connect=connect_endpoints(args.zenoh_connect, env),
+        keys=key_space(args.site, env),
+        cache_dir=cache_dir(args.cache_dir, env),
         layout_files=tuple(args.layout),
         instance=args.instance or default_instance(),
         stats_period_s=args.stats_period_s,
         parent_pid=args.parent_pid,
-        zenoh_config=zenoh_config,
+        zenoh_config=config_file,
     )

@@ -20,16 +20,16 @@ from pathlib import Path
 
 import zenoh
 
+from services.flags import add_client_flags, connect_endpoints, key_space, zenoh_config
 from services.process import configure_logging, parent_gone, stop_on_signals
-from services.session import DEFAULT_ENDPOINT, ZENOH_CONFIG_ENV, open_session, zenoh_config_path
+from services.session import open_session
 from services.simulator.walk import spawn_walkers
 from shared.core.layout import Layout
-from shared.keys import KeySpace, check_id, root_for
+from shared.keys import KeySpace, check_id
 from shared.layout_file import LayoutFileError, load_layout
 from shared.wire import PoseSample, encode
 
 log = logging.getLogger("aislesight.simulator")
-DEFAULT_CONNECT = DEFAULT_ENDPOINT
 DEFAULT_LAYOUT = Path(__file__).resolve().parents[2] / "examples" / "paper" / "layout.json"
 
 
@@ -62,20 +62,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--prefix", default="sim", help="worker ids are <prefix>-1, <prefix>-2, ...")
     p.add_argument("--duration-s", type=float, help="stop after this long (default: never)")
-    p.add_argument(
-        "--zenoh-connect",
-        action="append",
-        metavar="ENDPOINT",
-        help=f"router endpoint, repeatable (env AISLESIGHT_ZENOH_CONNECT; default "
-        f"{DEFAULT_CONNECT})",
-    )
-    p.add_argument(
-        "--zenoh-config",
-        metavar="FILE",
-        help=f"zenoh configuration file (JSON5; env {ZENOH_CONFIG_ENV}): TLS, credentials and "
-        "other transport settings; what it sets wins over the other zenoh flags",
-    )
-    p.add_argument("--site", help="site name: keys live under site/<name>/aislesight")
+    add_client_flags(p)
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
 
 
@@ -84,12 +71,9 @@ def settings_from_args(args: argparse.Namespace, env: Mapping[str, str]) -> Sett
     if args.workers < 1 or not args.rate_hz > 0 or not args.speed_mps > 0 or args.noise_m < 0:
         raise ValueError("need --workers >= 1, --rate-hz > 0, --speed-mps > 0, --noise-m >= 0")
     check_id(f"{args.prefix}-1", "worker id prefix")
-    connect = args.zenoh_connect or [
-        e for e in env.get("AISLESIGHT_ZENOH_CONNECT", DEFAULT_CONNECT).split(",") if e
-    ]
     return Settings(
-        connect=tuple(connect),
-        keys=KeySpace(root_for(args.site or env.get("AISLESIGHT_SITE") or None)),
+        connect=connect_endpoints(args.zenoh_connect, env),
+        keys=key_space(args.site, env),
         layout_file=args.layout,
         workers=args.workers,
         rate_hz=args.rate_hz,
@@ -99,7 +83,7 @@ def settings_from_args(args: argparse.Namespace, env: Mapping[str, str]) -> Sett
         prefix=args.prefix,
         duration_s=args.duration_s,
         parent_pid=args.parent_pid,
-        zenoh_config=zenoh_config_path(args.zenoh_config, env),
+        zenoh_config=zenoh_config(args.zenoh_config, env),
     )
 
 

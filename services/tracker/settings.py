@@ -7,16 +7,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from services.session import (
-    DEFAULT_ENDPOINT,
-    TRACKER_LEASE_MS,
-    ZENOH_CONFIG_ENV,
-    default_instance,
-    zenoh_config_path,
-)
-from shared.keys import ACTIVE, KeySpace, check_id, check_layout_id, pool_name, root_for
-
-DEFAULT_CONNECT = DEFAULT_ENDPOINT
+from services.flags import add_client_flags, connect_endpoints, key_space, zenoh_config
+from services.session import TRACKER_LEASE_MS, default_instance
+from shared.keys import ACTIVE, KeySpace, check_id, check_layout_id, pool_name
 
 
 @dataclass(frozen=True)
@@ -70,20 +63,7 @@ def parser() -> argparse.ArgumentParser:
         prog="python -m services.tracker",
         description="Turn workers' poses into intent estimates (one per HMM step).",
     )
-    p.add_argument(
-        "--zenoh-connect",
-        action="append",
-        metavar="ENDPOINT",
-        help=f"router endpoint, repeatable (env AISLESIGHT_ZENOH_CONNECT, comma-separated; "
-        f"default {DEFAULT_CONNECT})",
-    )
-    p.add_argument(
-        "--zenoh-config",
-        metavar="FILE",
-        help=f"zenoh configuration file (JSON5; env {ZENOH_CONFIG_ENV}): TLS, credentials and "
-        "other transport settings; what it sets wins over the other zenoh flags",
-    )
-    p.add_argument("--site", help="site name: keys live under site/<name>/aislesight")
+    add_client_flags(p)
     p.add_argument("--layout-id", help="track on this layout (default: follow layouts/active)")
     p.add_argument(
         "--pool",
@@ -115,9 +95,6 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
     """Settings from flags, falling back to the environment, then to defaults."""
     p = parser()
     args = p.parse_args(argv)
-    connect = args.zenoh_connect or [
-        e for e in env.get("AISLESIGHT_ZENOH_CONNECT", DEFAULT_CONNECT).split(",") if e
-    ]
     if args.max_held < 1:
         p.error("--max-held must be >= 1")
     ttl = args.worker_ttl_s
@@ -134,12 +111,12 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         p.error("--handover-grace-s must be >= 0 and --handover-poses >= 1")
     try:
         layout_id = None if args.layout_id is None else check_layout_id(args.layout_id)
-        zenoh_config = zenoh_config_path(args.zenoh_config, env)
+        config_file = zenoh_config(args.zenoh_config, env)
     except ValueError as exc:
         p.error(str(exc))
     return Settings(
-        connect=tuple(connect),
-        keys=KeySpace(root_for(args.site or env.get("AISLESIGHT_SITE") or None)),
+        connect=connect_endpoints(args.zenoh_connect, env),
+        keys=key_space(args.site, env),
         instance=check_id(args.instance or default_instance(), "instance"),
         layout_id=layout_id,
         pool=check_id(args.pool or pool_name(layout_id), "pool"),
@@ -151,5 +128,5 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         handover_poses=args.handover_poses,
         lease_ms=args.lease_ms,
         parent_pid=args.parent_pid,
-        zenoh_config=zenoh_config,
+        zenoh_config=config_file,
     )

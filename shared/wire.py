@@ -7,9 +7,10 @@ non-finite numbers.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar, get_type_hints
 
 import numpy as np
 from pydantic import (
@@ -20,6 +21,7 @@ from pydantic import (
     StrictInt,
     StrictStr,
     ValidationError,
+    create_model,
 )
 
 from shared.core.intent import Belief, Estimate, IntentModel, Track
@@ -31,10 +33,9 @@ _CONFIG = ConfigDict(extra="ignore", frozen=True, allow_inf_nan=False)
 
 
 def _with_example(example: dict[str, Any]) -> ConfigDict:
-    """The wire config plus an example (shown in the gateway's OpenAPI document)."""
-    return ConfigDict(
-        extra="ignore", frozen=True, allow_inf_nan=False, json_schema_extra={"examples": [example]}
-    )
+    """An example of a model (shown in the gateway's OpenAPI document), added to the wire
+    config that the model inherits from :class:`WireModel`."""
+    return ConfigDict(json_schema_extra={"examples": [example]})
 
 
 _PROBS = {"G1": 0.02, "G2": 0.21, "G3": 0.21, "unknown": 0.55, "irrational": 0.01}
@@ -94,7 +95,19 @@ class WireError(ValueError):
         self.message = message
 
 
-class PoseSample(BaseModel):
+class WireModel(BaseModel):
+    """Every part of a wire payload: frozen, tolerant of unknown fields, finite numbers only."""
+
+    model_config = _CONFIG
+
+
+class Message(WireModel):
+    """A whole payload: it carries ``schema_version`` (1 today; a newer one is read like 1)."""
+
+    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
+
+
+class PoseSample(Message):
     """One pose of one worker, in the layout's metric frame.
 
     ``heading_rad`` is counter-clockwise from +x; ``None`` means "take it from the motion".
@@ -107,7 +120,6 @@ class PoseSample(BaseModel):
     current version.
     """
 
-    model_config = _CONFIG
     schema_version: StrictInt = Field(default=SCHEMA_VERSION, ge=1)
     t_s: StrictFloat
     x_m: StrictFloat
@@ -120,24 +132,30 @@ class PoseSample(BaseModel):
         return Pose(self.t_s, self.x_m, self.y_m, self.heading_rad)
 
 
-class MotionStateWire(BaseModel):
-    """The fields of ``shared.core.motion.MotionState``."""
+def _wire_model_of(record: type[Any], name: str) -> type[WireModel]:
+    """A wire model with the fields (names, types, defaults) of the frozen dataclass
+    ``record``, so that the two cannot drift apart."""
+    hints = get_type_hints(record)
+    fields: Any = {f.name: (hints[f.name], f.default) for f in dataclasses.fields(record)}
+    return create_model(
+        name,
+        __base__=WireModel,
+        __doc__=f"The fields of ``{record.__module__}.{record.__qualname__}``.",
+        __module__=__name__,
+        **fields,
+    )
 
-    model_config = _CONFIG
-    cell: tuple[int, int] | None = None
-    heading: int | None = None
-    since_t_s: float = 0.0
-    last_t_s: float | None = None
-    last_x_m: float = 0.0
-    last_y_m: float = 0.0
-    ref_x_m: float = 0.0
-    ref_y_m: float = 0.0
+
+if TYPE_CHECKING:
+    MotionStateWire = WireModel
+else:
+    MotionStateWire = _wire_model_of(MotionState, "MotionStateWire")
+_MOTION_FIELDS = tuple(f.name for f in dataclasses.fields(MotionState))
 
 
-class TrackState(BaseModel):
+class TrackState(WireModel):
     """A worker's resumable state after a step: HMM belief and motion state."""
 
-    model_config = _CONFIG
     delta: list[float]
     recent: list[list[float]]
     step: int = Field(ge=0)
@@ -148,12 +166,11 @@ class TrackState(BaseModel):
     resumable estimate and replays the poses after it."""
 
 
-class IntentEstimate(BaseModel):
+class IntentEstimate(Message):
     """One HMM step of one worker: every field of ``aislesight replay``'s record, plus identity,
     a per-worker sequence number and the resumable state."""
 
     model_config = _with_example(EXAMPLES["IntentEstimate"])
-    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     worker_id: str
     layout_id: str
     seq: int = Field(ge=1)
@@ -173,13 +190,12 @@ class IntentEstimate(BaseModel):
     track: TrackState
 
 
-class Rejection(BaseModel):
+class Rejection(Message):
     """An input that was not used, and why (``code`` is machine-readable; ``key`` is the key
     the input arrived on). ``worker_id`` is ``None`` when that key names no valid worker (a
     pose on a bad key, a refused request to the policy cache)."""
 
     model_config = _with_example(EXAMPLES["Rejection"])
-    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     worker_id: str | None
     t_s: float | None = None
     code: str
@@ -187,13 +203,11 @@ class Rejection(BaseModel):
     key: str
 
 
-class TrackHandover(BaseModel):
+class TrackHandover(Message):
     """A worker's state, published by the tracker that lets the worker go to another one
     (payload of ``workers/{worker_id}/handover``): newer than its last estimate when poses
     since then revealed no step."""
 
-    model_config = _CONFIG
-    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     worker_id: str
     layout_id: str
     goal_ids: list[str]
@@ -202,7 +216,7 @@ class TrackHandover(BaseModel):
     instance: str
 
 
-class WorkerExpired(BaseModel):
+class WorkerExpired(Message):
     """A worker the tracker stopped tracking (payload of ``workers/{worker_id}/expired``).
 
     ``reason``: ``timeout`` (no pose for ``idle_s``, over the tracker's limit) or ``gone``
@@ -210,7 +224,6 @@ class WorkerExpired(BaseModel):
     """
 
     model_config = _with_example(EXAMPLES["WorkerExpired"])
-    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     worker_id: str
     reason: Literal["timeout", "gone"]
     idle_s: float = Field(ge=0.0)
@@ -219,7 +232,7 @@ class WorkerExpired(BaseModel):
     instance: str
 
 
-class ActiveLayout(BaseModel):
+class ActiveLayout(Message):
     """The active layout id (payload of ``layouts/active``).
 
     ``instance`` is set on the policy cache's announcements (its instance id) and absent (or
@@ -227,19 +240,17 @@ class ActiveLayout(BaseModel):
     """
 
     model_config = _with_example(EXAMPLES["ActiveLayout"])
-    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     layout_id: str
     instance: str | None = None
 
 
-class PolicyStatus(BaseModel):
+class PolicyStatus(Message):
     """Build status of one layout's tables (payload of ``policy/{layout_id}/status``).
 
     ``progress`` is the fraction of the current ``phase`` done, in ``[0, 1]``.
     """
 
     model_config = _with_example(EXAMPLES["PolicyStatus"])
-    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     layout_id: str
     state: Literal["building", "ready", "failed"]
     phase: str = ""
@@ -251,16 +262,15 @@ class PolicyStatus(BaseModel):
     message: str = ""
 
 
-class ErrorReply(BaseModel):
+class ErrorReply(Message):
     """Payload of an error reply to a query (``code``: ``building``, ``unknown_layout``, ...)."""
 
     model_config = _with_example(EXAMPLES["ErrorReply"])
-    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     code: str
     message: str
 
 
-class LatencyHistogram(BaseModel):
+class LatencyHistogram(WireModel):
     """A latency distribution, cumulative since the process started.
 
     ``buckets_s``: upper bounds in seconds, ascending (no ``+Inf``); ``counts``: how many
@@ -269,19 +279,17 @@ class LatencyHistogram(BaseModel):
     counts in that bound's bucket. ``sum_s``, ``count``: their sum and number.
     """
 
-    model_config = _CONFIG
     buckets_s: list[float]
     counts: list[int]
     sum_s: float
     count: int
 
 
-class ServiceStats(BaseModel):
+class ServiceStats(Message):
     """Counters of one service instance (drops and rejections included), every one present
     from the start (0 until it happens), and latency histograms by name."""
 
     model_config = _with_example(EXAMPLES["ServiceStats"])
-    schema_version: int = Field(default=SCHEMA_VERSION, ge=1)
     service: str
     instance: str
     counters: dict[str, int]
@@ -354,22 +362,12 @@ def decode(model: type[M], payload: bytes | str) -> M:
 
 def track_state(track: Track, resumable: bool = True) -> TrackState:
     """The wire form of a worker's track."""
-    m = track.motion
     return TrackState(
         delta=[float(v) for v in track.belief.delta],
         recent=[[float(v) for v in o] for o in track.belief.recent],
         step=track.belief.step,
         resumable=resumable,
-        motion=MotionStateWire(
-            cell=m.cell,
-            heading=m.heading,
-            since_t_s=m.since_t_s,
-            last_t_s=m.last_t_s,
-            last_x_m=m.last_x_m,
-            last_y_m=m.last_y_m,
-            ref_x_m=m.ref_x_m,
-            ref_y_m=m.ref_y_m,
-        ),
+        motion=MotionStateWire.model_validate(track.motion, from_attributes=True),
     )
 
 
@@ -383,17 +381,7 @@ def track_from_state(state: TrackState, n_goals: int) -> Track:
         raise ValueError(f"track state does not fit {n_goals} goals")
     if not math.isclose(sum(state.delta), 1.0, abs_tol=1e-6):
         raise ValueError(f"track state scores sum to {sum(state.delta)}, not 1")
-    m = state.motion
-    motion = MotionState(
-        cell=m.cell,
-        heading=m.heading,
-        since_t_s=m.since_t_s,
-        last_t_s=m.last_t_s,
-        last_x_m=m.last_x_m,
-        last_y_m=m.last_y_m,
-        ref_x_m=m.ref_x_m,
-        ref_y_m=m.ref_y_m,
-    )
+    motion = MotionState(**{name: getattr(state.motion, name) for name in _MOTION_FIELDS})
     belief = Belief(
         delta=np.array(state.delta, dtype=np.float64),
         recent=tuple(np.array(o, dtype=np.float64) for o in state.recent),

@@ -211,3 +211,23 @@ def test_every_wire_example_is_a_valid_message() -> None:
         model = getattr(wire, name)
         assert model.model_validate(example).model_dump(mode="json")["schema_version"] == 1
         assert model.model_json_schema()["examples"] == [example]
+
+
+def test_the_wire_motion_state_is_the_core_motion_state() -> None:
+    """``MotionStateWire`` is made from ``MotionState``: same fields, same defaults."""
+    from dataclasses import fields
+
+    from shared.core.motion import MotionState
+    from shared.wire import MotionStateWire
+
+    core = {f.name: f.default for f in fields(MotionState)}
+    assert {n: f.default for n, f in MotionStateWire.model_fields.items()} == core
+
+
+def test_every_payload_carries_a_schema_version() -> None:
+    from shared.wire import Message, TrackHandover
+
+    payloads = (ActiveLayout, ErrorReply, IntentEstimate, PolicyStatus, PoseSample, Rejection)
+    for model in (*payloads, ServiceStats, TrackHandover, WorkerExpired):
+        assert issubclass(model, Message) and "schema_version" in model.model_fields, model
+        assert model.model_config["extra"] == "ignore" and model.model_config["frozen"], model

@@ -2,16 +2,18 @@
 #   make run    - the main job: the whole stack (embedded zenoh router, policy cache, tracker,
 #                 gateway + dashboard on http://127.0.0.1:8000/) with a simulated demo fleet;
 #                 Ctrl-C stops everything
-#   make test   - lint, types and the full test suite (what CI runs)
+#   make test   - lint, types and the full test suite (what CI runs), then test-containers
 # Also: make paper (replay the paper's scenario: table + plot), make bench (offline build),
-# make bench-services (tracker load, kill -9 fail-over and gateway load through a real router).
+# make bench-services (tracker load, kill -9 fail-over and gateway load through a real router),
+# make test-containers (tests/containers against the project's image: docker, else podman;
+# skipped with the reason where neither runs).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 
-.PHONY: install run paper test lint types pytest bench bench-services clean
+.PHONY: install run paper test test-containers lint types pytest bench bench-services clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -40,7 +42,10 @@ types: install
 pytest: install
 	$(BIN)/pytest
 
-test: lint types pytest
+test: lint types pytest test-containers
+
+test-containers: install
+	AISLESIGHT_TEST_TARGET=containers $(BIN)/pytest tests/containers
 
 bench: install
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'

@@ -42,15 +42,21 @@ def service_argv() -> list[str] | None:
     return None
 
 
-def flag(argv: list[str], name: str) -> str | None:
-    """The value of ``--name VALUE`` or ``--name=VALUE`` (the last one given)."""
-    value = None
+def flags(argv: list[str], name: str) -> list[str]:
+    """Every value of a repeatable ``--name VALUE`` / ``--name=VALUE``, in order."""
+    values: list[str] = []
     for i, word in enumerate(argv):
         if word == name and i + 1 < len(argv):
-            value = argv[i + 1]
+            values.append(argv[i + 1])
         elif word.startswith(name + "="):
-            value = word.split("=", 1)[1]
-    return value
+            values.append(word.split("=", 1)[1])
+    return values
+
+
+def flag(argv: list[str], name: str) -> str | None:
+    """The value of ``--name VALUE`` or ``--name=VALUE`` (the last one given)."""
+    values = flags(argv, name)
+    return values[-1] if values else None
 
 
 def gateway_healthy(argv: list[str]) -> tuple[bool, str]:
@@ -69,7 +75,7 @@ def token_present(argv: list[str]) -> tuple[bool, str]:
     from services.session import DEFAULT_ENDPOINT, open_session, zenoh_config_path
     from shared.keys import KeySpace, root_for
 
-    connect = [a for i, a in enumerate(argv[:-1]) if argv[i] == "--zenoh-connect"]
+    connect = flags(argv, "--zenoh-connect")
     connect = connect or os.environ.get("AISLESIGHT_ZENOH_CONNECT", DEFAULT_ENDPOINT).split(",")
     config = zenoh_config_path(flag(argv, "--zenoh-config"), os.environ)
     site = flag(argv, "--site") or os.environ.get("AISLESIGHT_SITE") or None

@@ -174,7 +174,8 @@ def mdptoolbox_ratio(layout: Layout, sweeps: int = 50) -> tuple[float, float, fl
     params = ModelParams(max_iterations=sweeps, eta=1e-300)
     one = Layout(layout.name, layout.free, layout.goals[:1])
     r = rewards(one, params, goal_orientations(one, params))
-    nxt, slip, term = next_state_table(one), slip_matrix(params.slip_eps), goal_state_mask(one)
+    nxt, term = next_state_table(one, 4), goal_state_mask(one)
+    slip = slip_matrix(params.slip_eps, 4)
     n = one.n_states
     matrices, expected = [], np.zeros((n, 7))
     for a in range(7):

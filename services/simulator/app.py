@@ -1,9 +1,10 @@
 """``aislesight simulate``: a fleet of simulated workers publishing ``PoseSample``s.
 
-Each worker walks from goal to goal of the layout along a shortest 4-connected path at
-``--speed-mps``, pauses briefly at each goal, and publishes its noisy position (Gaussian,
-``--noise-m``) and direction of travel at ``--rate-hz`` on ``workers/{worker_id}/pose``;
-``t_s`` is wall-clock time (seconds since the epoch).
+Each worker walks from goal to goal of the layout along a shortest path (4- or 8-connected,
+as the layout's model) at ``--speed-mps``, pauses briefly at each goal, and publishes its noisy
+position (Gaussian, ``--noise-m``) and direction of travel at ``--rate-hz`` on
+``workers/{worker_id}/pose``; ``t_s`` is wall-clock time (seconds since the epoch); each
+worker holds its ``workers/{worker_id}/alive`` liveliness token while it walks.
 """
 
 from __future__ import annotations
@@ -92,11 +93,11 @@ def simulate(
     settings: Settings,
     layout: Layout,
     stop: threading.Event,
-    connectivity: int = 4,
+    connectivity: int,
 ) -> int:
     """Publish until ``stop`` (or the duration); returns the number of poses published.
     Walkers follow paths of the layout model's ``connectivity``."""
-    walkers = spawn_walkers(layout, settings.workers, settings.seed, settings.prefix, connectivity)
+    walkers = spawn_walkers(layout, settings.workers, settings.seed, connectivity, settings.prefix)
     publishers = {
         w.worker_id: session.declare_publisher(settings.keys.worker_pose(w.worker_id))
         for w in walkers

@@ -26,7 +26,7 @@ def cell_centre(layout: Layout, cell: tuple[int, int]) -> tuple[float, float]:
 
 
 def path_cells(
-    layout: Layout, a: tuple[int, int], b: tuple[int, int], connectivity: int = 4
+    layout: Layout, a: tuple[int, int], b: tuple[int, int], connectivity: int
 ) -> list[tuple[int, int]]:
     """The cells of a shortest walk from ``a`` to ``b`` (excluding ``a``), empty if none."""
     moves = walk_actions(layout, a, b, layout.n_cells, connectivity)
@@ -110,7 +110,7 @@ class Walker:
 
 
 def spawn_walkers(
-    layout: Layout, n: int, seed: int, prefix: str = "sim", connectivity: int = 4
+    layout: Layout, n: int, seed: int, connectivity: int, prefix: str = "sim"
 ) -> list[Walker]:
     """``n`` walkers on distinct random free cells (repeating cells when there are fewer)."""
     rng = random.Random(seed)

@@ -69,7 +69,6 @@ DIAGONAL_PARTS: tuple[tuple[Action, Action], ...] = (
     (Action.DOWN, Action.LEFT),
 )
 """The two 4-connected moves each diagonal move is made of (and slips to)."""
-TURN_DELTAS: dict[Action, int] = {Action.TURN_CW: -1, Action.TURN_CCW: 1}
 
 
 def n_actions(connectivity: int) -> int:
@@ -108,7 +107,7 @@ def action_costs(connectivity: int, eps_r: float) -> npt.NDArray[np.float64]:
     return cost
 
 
-def slip_matrix(eps: float = 0.1, connectivity: int = 4) -> npt.NDArray[np.float64]:
+def slip_matrix(eps: float, connectivity: int) -> npt.NDArray[np.float64]:
     """The paper's 7x7 action-realisation matrix (11x11 with diagonal moves).
 
     ``T[i, j]`` is the probability that intended action ``i`` is realised as action ``j``.
@@ -124,7 +123,7 @@ def slip_matrix(eps: float = 0.1, connectivity: int = 4) -> npt.NDArray[np.float
     Returns:
         ``(A, A)`` float64, rows summing to 1, ``A = n_actions(connectivity)``.
 
-    >>> slip_matrix(0.1)[0].round(2).tolist()
+    >>> slip_matrix(0.1, 4)[0].round(2).tolist()
     [0.8, 0.0, 0.1, 0.1, 0.0, 0.0, 0.0]
     """
     if not 0.0 <= eps <= 0.5:

@@ -41,7 +41,7 @@ FloatArray = npt.NDArray[np.float64]
 Progress = Callable[[str, float], None]
 
 
-def next_state_table(layout: Layout, connectivity: int = 4) -> IntArray:
+def next_state_table(layout: Layout, connectivity: int) -> IntArray:
     """``(S, A)`` int: the state reached when action ``b`` is *realised* in state ``s``.
 
     Moves into racks or off the map stay in place (so does a diagonal move that would cut a
@@ -211,8 +211,9 @@ unreachable, action_cost=...) -> ValueResult``."""
 
 
 def reachable_cells(layout: Layout) -> npt.NDArray[np.bool_]:
-    """``(G, C)`` bool: a path exists from cell ``c`` to goal ``g``."""
-    return distance_fields(layout) >= 0
+    """``(G, C)`` bool: a path exists from cell ``c`` to goal ``g`` (the same for both
+    connectivities: a diagonal move needs both cells beside it free)."""
+    return distance_fields(layout, 4) >= 0
 
 
 def unreachable_states(layout: Layout) -> npt.NDArray[np.bool_]:

@@ -200,7 +200,7 @@ def _can_move(layout: Layout, cell: tuple[int, int], dx: int, dy: int) -> bool:
 
 
 def walk_actions(
-    layout: Layout, a: tuple[int, int], b: tuple[int, int], max_len: int, connectivity: int = 4
+    layout: Layout, a: tuple[int, int], b: tuple[int, int], max_len: int, connectivity: int
 ) -> list[Action] | None:
     """Shortest walk through free cells from ``a`` to ``b`` as move actions.
 
@@ -291,13 +291,13 @@ def _stay_steps(p: TrackingParams, st: MotionState, t_s: float) -> tuple[list[St
 
 
 def ingest_pose(
-    layout: Layout, p: TrackingParams, st: MotionState, pose: Pose, connectivity: int = 4
+    layout: Layout, p: TrackingParams, st: MotionState, pose: Pose, connectivity: int
 ) -> tuple[MotionState, list[Step], Rejection | None]:
     """Advance a worker's motion state by one pose sample.
 
     Args:
-        connectivity: Moves the walk between two cells is made of: 4 (the paper) or 8 (the
-            model's ``ModelParams.connectivity``; also diagonal moves).
+        connectivity: Moves the walk between two cells is made of: the model's
+            ``ModelParams.connectivity``, 4 (the paper) or 8 (also diagonal moves).
 
     Returns:
         ``(state, steps, rejection)``. On rejection the returned state is ``st`` unchanged and

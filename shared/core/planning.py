@@ -52,7 +52,7 @@ equal. Summation error grows about like ``d * 1e-16`` per step, while two distin
 fractions of ``sqrt 2``), so both sides are many orders of magnitude away."""
 
 
-def move_table(layout: Layout, connectivity: int = 4) -> IntArray:
+def move_table(layout: Layout, connectivity: int) -> IntArray:
     """``(C, 4)`` (connectivity 4) or ``(C, 8)`` int: each cell's neighbour by each move in
     action order (``up, down, left, right[, up_right, up_left, down_right, down_left]``), -1
     where blocked (a diagonal also where it would cut a corner)."""
@@ -68,12 +68,12 @@ def _moves8(layout: Layout) -> IntArray:
     return table
 
 
-def move_lengths(connectivity: int = 4) -> FloatArray:
+def move_lengths(connectivity: int) -> FloatArray:
     """``(4,)`` or ``(8,)`` length in cells of each move of :func:`move_table`."""
     return np.array([1.0] * 4 + ([SQRT2] * 4 if connectivity == 8 else []))
 
 
-def distance_fields(layout: Layout, connectivity: int = 4) -> npt.NDArray[np.int64 | np.float64]:
+def distance_fields(layout: Layout, connectivity: int) -> npt.NDArray[np.int64 | np.float64]:
     """Shortest path length from every free cell to every goal.
 
     Returns:
@@ -133,7 +133,7 @@ def _octile_fields(layout: Layout) -> FloatArray:
 
 
 def successor_table(
-    layout: Layout, dist: npt.NDArray[np.int64 | np.float64], connectivity: int = 4
+    layout: Layout, dist: npt.NDArray[np.int64 | np.float64], connectivity: int
 ) -> IntArray:
     """``(C, M)`` int (``M`` = 4 or 8 moves): for each cell, its neighbour by each move when
     that neighbour is one move closer to the goal of distance field ``dist`` ``(C,)``, or -1."""

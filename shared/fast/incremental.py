@@ -59,7 +59,7 @@ def _hits(
 
 
 def plan_reuse(
-    old: Layout, old_tables: PolicyTables, new: Layout, connectivity: int = 4
+    old: Layout, old_tables: PolicyTables, new: Layout, connectivity: int
 ) -> tuple[
     npt.NDArray[np.bool_], list[tuple[int, int, npt.NDArray[np.int64], npt.NDArray[np.int64]]]
 ]:

@@ -35,7 +35,7 @@ def test_connectivity_is_checked() -> None:
 def test_diagonal_slip_and_cost() -> None:
     t = slip_matrix(0.1, 8)
     assert t.shape == (11, 11) and np.allclose(t.sum(axis=1), 1.0)
-    assert np.array_equal(t[:7, :7], slip_matrix(0.1))  # the paper's rows are unchanged
+    assert np.array_equal(t[:7, :7], slip_matrix(0.1, 4))  # the paper's rows are unchanged
     row = dict(enumerate(t[Action.DOWN_LEFT].round(12).tolist()))
     assert {a: p for a, p in row.items() if p} == {
         int(Action.DOWN): 0.1,
@@ -57,7 +57,7 @@ def test_diagonal_moves_never_cut_a_corner() -> None:
     assert walk_actions(lay, (0, 0), (1, 1), 4, connectivity=8) == [U, R]
     open_ = layout_from_rows(["..", ".."], {"g": (0, 1)})
     assert walk_actions(open_, (0, 0), (1, 1), 4, connectivity=8) == [UR]
-    assert walk_actions(open_, (0, 0), (1, 1), 4) == [U, R]
+    assert walk_actions(open_, (0, 0), (1, 1), 4, 4) == [U, R]
 
 
 @settings(max_examples=40, deadline=None)
@@ -70,7 +70,7 @@ def test_octile_distances_match_reference(lay: Layout) -> None:
             ab = expect.get((x, y))
             want = -1.0 if ab is None else ab[0] + ab[1] * math.sqrt(2.0)
             assert dist[g, c] == pytest.approx(want, abs=1e-12)
-    assert np.array_equal(dist >= 0, distance_fields(lay) >= 0)  # same reachability
+    assert np.array_equal(dist >= 0, distance_fields(lay, 4) >= 0)  # same reachability
 
 
 def test_diagonal_shortcut_is_optimal_in_the_open() -> None:

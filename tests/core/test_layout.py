@@ -112,4 +112,4 @@ def test_a_replaced_layout_derives_its_own_tables() -> None:
         assert np.array_equal(distance_fields(new, conn), distance_fields(fresh, conn))
         assert np.array_equal(move_table(new, conn), move_table(fresh, conn))
     assert np.array_equal(los_matrix(new), los_matrix(fresh))
-    assert distance_fields(old).shape == (1, 12)  # the old layout keeps its own
+    assert distance_fields(old, 4).shape == (1, 12)  # the old layout keeps its own

@@ -22,14 +22,14 @@ from tests.helpers import layout_from_rows, small_layouts
 
 
 def test_slip_matrix_is_the_papers() -> None:
-    t = slip_matrix(0.1)
+    t = slip_matrix(0.1, 4)
     assert np.allclose(t.sum(axis=1), 1.0)
     assert t[Action.UP].tolist() == pytest.approx([0.8, 0, 0.1, 0.1, 0, 0, 0])
     assert t[Action.RIGHT].tolist() == pytest.approx([0.1, 0.1, 0, 0.8, 0, 0, 0])
     assert t[Action.TURN_CW].tolist() == pytest.approx([0, 0, 0, 0, 0.9, 0, 0.1])
     assert t[Action.STAY].tolist() == [0, 0, 0, 0, 0, 0, 1]
     with pytest.raises(ValueError):
-        slip_matrix(0.6)
+        slip_matrix(0.6, 4)
 
 
 @settings(max_examples=40, deadline=None)
@@ -87,7 +87,8 @@ def test_stop_rule_is_the_summed_absolute_change() -> None:
     params = ModelParams()
     theta = goal_orientations(lay, params)
     r = rewards(lay, params, theta)
-    nxt, slip, term = next_state_table(lay), slip_matrix(params.slip_eps), goal_state_mask(lay)
+    nxt, term = next_state_table(lay, 4), goal_state_mask(lay)
+    slip = slip_matrix(params.slip_eps, 4)
     result = value_iteration(nxt, slip, r, term, params)
     assert result.residual < params.eta
     shorter = ModelParams(max_iterations=result.iterations - 1)

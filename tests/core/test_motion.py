@@ -35,7 +35,7 @@ def feed(poses: list[Pose], layout=LAY, params: TrackingParams = P):  # type: ig
     st_ = MotionState()
     steps, rejections = [], []
     for pose in poses:
-        st_, new, rej = ingest_pose(layout, params, st_, pose)
+        st_, new, rej = ingest_pose(layout, params, st_, pose, 4)
         steps += new
         if rej is not None:
             rejections.append(rej)
@@ -64,8 +64,8 @@ def test_turns_take_the_short_way() -> None:
 
 
 def test_walk_goes_around_racks_in_action_order() -> None:
-    assert walk_actions(LAY, (0, 1), (3, 1), 10) == [U, R, R, R, D]
-    assert walk_actions(LAY, (0, 0), (5, 2), 3) is None  # too far for the limit
+    assert walk_actions(LAY, (0, 1), (3, 1), 10, 4) == [U, R, R, R, D]
+    assert walk_actions(LAY, (0, 0), (5, 2), 3, 4) is None  # too far for the limit
 
 
 def test_moves_turns_and_stays() -> None:
@@ -138,7 +138,7 @@ def test_heading_noise_does_not_flap() -> None:
 )
 def test_rejections_leave_state_untouched(pose: Pose, code: str) -> None:
     st0, _, _ = feed([Pose(0.0, 0.5, 0.5, 0.0)])
-    st1, steps, rej = ingest_pose(LAY, P, st0, pose)
+    st1, steps, rej = ingest_pose(LAY, P, st0, pose, 4)
     assert rej is not None and rej.code == code and rej.message
     assert st1 == st0 and steps == []
 
@@ -162,7 +162,7 @@ def test_heading_from_motion() -> None:
 def test_unreachable_cell_change_is_rejected() -> None:
     lay = layout_from_rows(["...", "###", "..."], {"g": (0, 0)})
     st0, _, _ = feed([Pose(0.0, 0.5, 0.5, 0.0)], layout=lay)
-    st1, steps, rej = ingest_pose(lay, P, st0, Pose(1.0, 0.5, 2.5, 0.0))
+    st1, steps, rej = ingest_pose(lay, P, st0, Pose(1.0, 0.5, 2.5, 0.0), 4)
     assert rej is not None and rej.code == "unreachable_step"
     assert st1 == st0 and steps == []
 

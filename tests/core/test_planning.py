@@ -18,18 +18,18 @@ from tests.helpers import layout_from_rows, small_layouts
 
 def test_distance_fields_bfs_and_unreachable() -> None:
     lay = layout_from_rows(["..#.", "..#.", "...."], {"a": (0, 2), "b": (3, 2)})
-    dist = distance_fields(lay)
+    dist = distance_fields(lay, 4)
     idx = lay.cell_index
     assert dist[0, idx[2, 0]] == 0
     assert dist[1, idx[2, 0]] == 7  # around the rack column
     island = layout_from_rows([".#."], {"a": (0, 0)})
-    assert distance_fields(island)[0, island.cell_index[0, 2]] == -1
+    assert distance_fields(island, 4)[0, island.cell_index[0, 2]] == -1
 
 
 @settings(max_examples=40, deadline=None)
 @given(small_layouts(max_w=6, max_h=5, max_goals=2))
 def test_distances_match_reference(lay: Layout) -> None:
-    dist = distance_fields(lay)
+    dist = distance_fields(lay, 4)
     for g, goal in enumerate(lay.goals):
         expect = ref.distances(lay, goal.cell)
         for c, (x, y) in enumerate(lay.cells.tolist()):
@@ -54,7 +54,7 @@ def test_vision_paths_match_exhaustive_reference(lay: Layout, fov: float, conn: 
 @given(small_layouts(max_w=5, max_h=5, max_goals=2))
 def test_paper_astar_agrees_on_length_and_visible_count(lay: Layout) -> None:
     params = ModelParams()
-    dist = distance_fields(lay)
+    dist = distance_fields(lay, 4)
     for s in range(lay.n_states):
         state = lay.state_tuple(s)
         seen = ref.visible(lay, params, state)

@@ -56,9 +56,9 @@ def test_the_unreachable_step_bound() -> None:
     there = Pose(3.0, 2.5, 0.5, 0.0)
     for height, ok in ((11, True), (12, False)):
         lay = wall_layout(height)
-        st, _, rej = ingest_pose(lay, p, MotionState(), start)
+        st, _, rej = ingest_pose(lay, p, MotionState(), start, 4)
         assert rej is None
-        _, steps, rej = ingest_pose(lay, p, st, there)
+        _, steps, rej = ingest_pose(lay, p, st, there, 4)
         if ok:
             assert rej is None and sum(s.action.name != "TURN_CCW" for s in steps) >= 22
         else:

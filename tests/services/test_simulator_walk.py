@@ -11,7 +11,7 @@ OPEN = layout_from_rows(["....", "....", "....", "...."], {"g": (3, 3)})
 
 def test_paths_use_the_models_moves() -> None:
     assert path_cells(OPEN, (0, 0), (3, 3), connectivity=8) == [(1, 1), (2, 2), (3, 3)]
-    four = path_cells(OPEN, (0, 0), (3, 3))
+    four = path_cells(OPEN, (0, 0), (3, 3), 4)
     assert len(four) == 6 and four[-1] == (3, 3)
     assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1 for a, b in pairwise(four))
 

@@ -1,4 +1,5 @@
-"""The JSON record of one HMM step, shared by ``replay`` and (later) the tracker."""
+"""The JSON record of one HMM step, shared by ``replay`` and the tracker (whose
+``IntentEstimate`` is this record plus identity, ``seq`` and the resumable state)."""
 
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from services.flags import add_client_flags, connect_endpoints, key_space, zenoh_config
@@ -57,6 +57,11 @@ class Settings:
     zenoh_config: Path | None = None
 
 
+def default(name: str) -> object:
+    """The default of a :class:`Settings` field (each flag's default is the field's)."""
+    return {f.name: f.default for f in fields(Settings)}[name]
+
+
 def parser() -> argparse.ArgumentParser:
     """The flags of ``python -m services.tracker``."""
     p = argparse.ArgumentParser(
@@ -69,23 +74,25 @@ def parser() -> argparse.ArgumentParser:
         "--pool",
         help="trackers sharing workers (default 'active', or 'layout-<id>' with --layout-id)",
     )
-    p.add_argument("--max-held", type=int, default=10_000, help="poses held while no tables")
+    p.add_argument(
+        "--max-held", type=int, default=default("max_held"), help="poses held while no tables"
+    )
     p.add_argument("--instance", help="instance id (default <host>-<pid>)")
-    p.add_argument("--fetch-timeout-s", type=float, default=10.0)
-    p.add_argument("--stats-period-s", type=float, default=5.0)
+    p.add_argument("--fetch-timeout-s", type=float, default=default("fetch_timeout_s"))
+    p.add_argument("--stats-period-s", type=float, default=default("stats_period_s"))
     p.add_argument(
         "--worker-ttl-s",
         type=float,
         help="expire a worker after this long without a pose (env AISLESIGHT_WORKER_TTL_S; "
-        "default 30)",
+        f"default {default('worker_ttl_s'):g})",
     )
-    p.add_argument("--handover-grace-s", type=float, default=0.3)
-    p.add_argument("--handover-poses", type=int, default=64)
+    p.add_argument("--handover-grace-s", type=float, default=default("handover_grace_s"))
+    p.add_argument("--handover-poses", type=int, default=default("handover_poses"))
     p.add_argument(
         "--lease-ms",
         type=int,
-        default=TRACKER_LEASE_MS,
-        help=f"zenoh session lease (default {TRACKER_LEASE_MS}; zenoh's own is 10000)",
+        default=default("lease_ms"),
+        help=f"zenoh session lease (default {default('lease_ms')}; zenoh's own is 10000)",
     )
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
     return p
@@ -100,7 +107,7 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
     ttl = args.worker_ttl_s
     if ttl is None:
         try:
-            ttl = float(env.get("AISLESIGHT_WORKER_TTL_S", "30"))
+            ttl = float(env.get("AISLESIGHT_WORKER_TTL_S", str(default("worker_ttl_s"))))
         except ValueError:
             p.error("AISLESIGHT_WORKER_TTL_S must be a number of seconds")
     if not ttl > 0:

@@ -38,6 +38,7 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Sequence
+from contextlib import ExitStack
 from typing import Any
 
 import zenoh
@@ -691,129 +692,133 @@ class TrackerService:
         )
 
     def run(self, stop: threading.Event) -> None:
-        """Serve until ``stop`` is set."""
+        """Serve until ``stop`` is set. Every zenoh declaration is closed by one ``ExitStack``,
+        last declared first: the pool tokens go, every worker is handed over, the worker tokens
+        and the service token go, the fetch thread stops, the last counters are published and
+        the subscribers are undeclared."""
         keys, s, ns = self.keys, self.session, self.ns
         remote = zenoh.Locality.REMOTE
-        poses = s.declare_subscriber(
-            keys.all_poses(), zenoh.handlers.FifoChannel(self.settings.pose_queue)
-        )
-        intents = s.declare_subscriber(
-            keys.all_intents(ns), zenoh.handlers.FifoChannel(4096), allowed_origin=remote
-        )
-        expired = s.declare_subscriber(
-            keys.all_expired(ns), zenoh.handlers.FifoChannel(256), allowed_origin=remote
-        )
-        handovers = s.declare_subscriber(
-            keys.all_handovers(ns), zenoh.handlers.FifoChannel(4096), allowed_origin=remote
-        )
-        active = s.declare_subscriber(keys.layouts_active(), zenoh.handlers.FifoChannel(64))
-        status = s.declare_subscriber(keys.all_policy_status(), zenoh.handlers.FifoChannel(256))
-        queries = s.declare_queryable(keys.all_intents(ns), zenoh.handlers.FifoChannel(64))
-        members = s.liveliness().declare_subscriber(
-            keys.all_tracker_members(),
-            zenoh.handlers.FifoChannel(256),
-            history=True,
-        )
-        pinned = s.liveliness().declare_subscriber(
-            keys.all_pinned_trackers(), zenoh.handlers.FifoChannel(256), history=True
-        )
-        alive = self.presence.liveliness().declare_subscriber(
-            keys.all_alive(), zenoh.handlers.FifoChannel(1024)
-        )
-        fetch_thread = threading.Thread(target=self.fetcher.run, args=(stop,), name="fetch")
-        fetch_thread.start()
-        if self.settings.layout_id is not None:
-            self.active = self.settings.layout_id
-            self.fetcher.want(self.settings.layout_id)
-        else:
-            self.fetcher.want_active()
-        self.safely(self.prefill)
-        token = s.liveliness().declare_token(keys.service(SERVICE, self.settings.instance))
-        member = s.liveliness().declare_token(
-            keys.tracker_member(self.settings.pool, self.settings.instance)
-        )
-        pin = (
-            None
-            if ns is None
-            else s.liveliness().declare_token(keys.pinned_tracker(ns, self.settings.instance))
-        )
-        self.settled_at = time.monotonic() + self.settings.handover_grace_s
-        sources: list[tuple[Any, Any]] = [
-            (members, self.on_member),
-            (pinned, self.on_pinned),
-            (active, self.on_active),
-            (status, self.on_status),
-            (expired, self.on_expired),
-            (handovers, self.on_handover),
-            (alive, self.on_alive),
-            (queries, self.on_query),
-            (intents, self.on_intent),
-        ]
-        entities = (
-            poses, intents, expired, handovers, active, status, queries, members, pinned, alive
-        )  # fmt: skip
+        fifo = zenoh.handlers.FifoChannel
+        with ExitStack() as stack:
+            declare = stack.enter_context
+            poses = declare(s.declare_subscriber(keys.all_poses(), fifo(self.settings.pose_queue)))
+            intents = declare(
+                s.declare_subscriber(keys.all_intents(ns), fifo(4096), allowed_origin=remote)
+            )
+            expired = declare(
+                s.declare_subscriber(keys.all_expired(ns), fifo(256), allowed_origin=remote)
+            )
+            handovers = declare(
+                s.declare_subscriber(keys.all_handovers(ns), fifo(4096), allowed_origin=remote)
+            )
+            active = declare(s.declare_subscriber(keys.layouts_active(), fifo(64)))
+            status = declare(s.declare_subscriber(keys.all_policy_status(), fifo(256)))
+            queries = declare(s.declare_queryable(keys.all_intents(ns), fifo(64)))
+            members = declare(
+                s.liveliness().declare_subscriber(
+                    keys.all_tracker_members(), fifo(256), history=True
+                )
+            )
+            pinned = declare(
+                s.liveliness().declare_subscriber(
+                    keys.all_pinned_trackers(), fifo(256), history=True
+                )
+            )
+            alive = declare(
+                self.presence.liveliness().declare_subscriber(keys.all_alive(), fifo(1024))
+            )
+            stack.callback(self.publish_stats)
+            fetch_thread = threading.Thread(target=self.fetcher.run, args=(stop,), name="fetch")
+            fetch_thread.start()
+            stack.callback(fetch_thread.join, timeout=30)
+            if self.settings.layout_id is not None:
+                self.active = self.settings.layout_id
+                self.fetcher.want(self.settings.layout_id)
+            else:
+                self.fetcher.want_active()
+            self.safely(self.prefill)
+            declare(s.liveliness().declare_token(keys.service(SERVICE, self.settings.instance)))
+            stack.callback(self.let_every_worker_go)
+            declare(
+                s.liveliness().declare_token(
+                    keys.tracker_member(self.settings.pool, self.settings.instance)
+                )
+            )
+            if ns is not None:
+                declare(
+                    s.liveliness().declare_token(keys.pinned_tracker(ns, self.settings.instance))
+                )
+            stack.callback(stop.set)
+            self.settled_at = time.monotonic() + self.settings.handover_grace_s
+            sources: list[tuple[Any, Any]] = [
+                (members, self.on_member),
+                (pinned, self.on_pinned),
+                (active, self.on_active),
+                (status, self.on_status),
+                (expired, self.on_expired),
+                (handovers, self.on_handover),
+                (alive, self.on_alive),
+                (queries, self.on_query),
+                (intents, self.on_intent),
+            ]
+            self.serve(stop, poses, sources)
+        log.info("stopped; counters %s", dict(self.counters))
+
+    def let_every_worker_go(self) -> None:
+        """At shutdown (the pool tokens already gone): hand every worker over (the others take
+        them over from these states) and drop every worker token."""
+        for worker in list(self.tracks):
+            self.safely(self.release, worker)
+        for worker in list(self.tokens):
+            self.drop_token(worker)
+
+    def serve(self, stop: threading.Event, poses: Any, sources: list[tuple[Any, Any]]) -> None:
+        """The serving loop: control channels, then poses, then fetch results, sweeps, stats
+        and pending tokens, until ``stop`` is set."""
         next_stats = next_check = last_pass = time.monotonic()
         idle_wait = IDLE_WAIT_MIN_S
-        try:
-            while not stop.is_set():
-                busy = False
-                now = time.monotonic()
-                if now - last_pass > STALL_S:  # the time between passes, not our own work
-                    self.safely(self.on_stall, now - last_pass, now)
-                for source, handle in sources:
-                    for _ in range(CONTROL_BATCH):
-                        item = source.try_recv()
-                        if item is None:
-                            break
-                        busy = True
-                        self.safely(handle, item)
-                for _ in range(POSE_BATCH):
-                    item = poses.try_recv()
+        while not stop.is_set():
+            busy = False
+            now = time.monotonic()
+            if now - last_pass > STALL_S:  # the time between passes, not our own work
+                self.safely(self.on_stall, now - last_pass, now)
+            for source, handle in sources:
+                for _ in range(CONTROL_BATCH):
+                    item = source.try_recv()
                     if item is None:
                         break
                     busy = True
-                    self.safely(self.on_pose, item, time.perf_counter())
-                while not self.fetcher.results.empty():
-                    busy = True
-                    self.safely(self.on_fetched, self.fetcher.results.get_nowait())
-                now = time.monotonic()
-                if now >= next_check:
-                    next_check = now + SWEEP_PERIOD_S
-                    self.safely(self.sweep, now)
-                    if parent_gone(self.settings.parent_pid):
-                        log.info("parent process is gone; stopping")
-                        stop.set()
-                if self.acquiring and min(self.acquiring.values()) <= now:
-                    self.safely(self.take_over_due, now)
-                if now >= next_stats:
-                    next_stats = now + self.settings.stats_period_s
-                    self.safely(self.publish_stats)
-                if self.tokens_due:
-                    busy = True
-                    self.safely(self.declare_tokens, TOKENS_PER_ITERATION)
-                last_pass = time.monotonic()
-                if busy:
-                    idle_wait = IDLE_WAIT_MIN_S
-                else:
-                    stop.wait(idle_wait)
-                    idle_wait = min(idle_wait * 2, IDLE_WAIT_MAX_S)
-        finally:
-            stop.set()
-            # leave the pool at once and hand every worker over (the others take them over
-            # from these states), before anything that can wait
-            member.undeclare()  # type: ignore[no-untyped-call]
-            if pin is not None:
-                pin.undeclare()  # type: ignore[no-untyped-call]
-            for worker in list(self.tracks):
-                self.safely(self.release, worker)
-            for worker in list(self.tokens):
-                self.drop_token(worker)
-            token.undeclare()  # type: ignore[no-untyped-call]
-            fetch_thread.join(timeout=30)
-            self.publish_stats()
-            for entity in entities:
-                entity.undeclare()  # type: ignore[no-untyped-call]
-            log.info("stopped; counters %s", dict(self.counters))
+                    self.safely(handle, item)
+            for _ in range(POSE_BATCH):
+                item = poses.try_recv()
+                if item is None:
+                    break
+                busy = True
+                self.safely(self.on_pose, item, time.perf_counter())
+            while not self.fetcher.results.empty():
+                busy = True
+                self.safely(self.on_fetched, self.fetcher.results.get_nowait())
+            now = time.monotonic()
+            if now >= next_check:
+                next_check = now + SWEEP_PERIOD_S
+                self.safely(self.sweep, now)
+                if parent_gone(self.settings.parent_pid):
+                    log.info("parent process is gone; stopping")
+                    stop.set()
+            if self.acquiring and min(self.acquiring.values()) <= now:
+                self.safely(self.take_over_due, now)
+            if now >= next_stats:
+                next_stats = now + self.settings.stats_period_s
+                self.safely(self.publish_stats)
+            if self.tokens_due:
+                busy = True
+                self.safely(self.declare_tokens, TOKENS_PER_ITERATION)
+            last_pass = time.monotonic()
+            if busy:
+                idle_wait = IDLE_WAIT_MIN_S
+            else:
+                stop.wait(idle_wait)
+                idle_wait = min(idle_wait * 2, IDLE_WAIT_MAX_S)
 
 
 def seq_of(payload: bytes) -> int | None:

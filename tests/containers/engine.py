@@ -32,7 +32,8 @@ def podman_conf(folder: Path) -> dict[str, str]:
     """Environment pointing podman at a ``containers.conf`` and storage in ``folder``.
 
     runc (crun fails on hybrid cgroups), cgroupfs, and ulimits within the hard limits (the
-    default open-files ulimit is refused without CAP_SYS_RESOURCE).
+    default open-files ulimit is refused without CAP_SYS_RESOURCE); its state (``tmp_dir``,
+    ``graphroot``, ``runroot``) in ``folder`` too, so runs beside each other never meet.
     """
     folder.mkdir(parents=True, exist_ok=True)
     nofile = min(20000, resource.getrlimit(resource.RLIMIT_NOFILE)[1])
@@ -45,6 +46,7 @@ def podman_conf(folder: Path) -> dict[str, str]:
         'runtime = "runc"\n'
         'cgroup_manager = "cgroupfs"\n'
         'events_logger = "file"\n'
+        f'tmp_dir = "{folder / "tmp"}"\n'
     )
     storage = folder / "storage.conf"
     storage.write_text(

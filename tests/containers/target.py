@@ -114,10 +114,8 @@ class ContainerTarget:
 
     def path(self, host: Path, *, writable: bool = False) -> str:
         """``host``, mounted at the same path (readable, or writable, for the image's user)."""
-        if host.is_dir():
-            host.chmod(0o777 if writable else 0o755)
-        else:
-            host.chmod(0o666 if writable else 0o644)
+        read, write = (0o555, 0o777) if host.is_dir() else (0o444, 0o666)
+        host.chmod(host.stat().st_mode | (write if writable else read))
         self.mounts[str(host)] = "rw" if writable else "ro"
         return str(host)
 

@@ -29,10 +29,11 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Sequence
-from typing import Any
+from contextlib import ExitStack
 
 import zenoh
 
+from services.drain import Source, drain
 from services.policy_cache.registry import Ready, Registered, Registry, parse_registration
 from services.policy_cache.settings import Settings, load_settings
 from services.process import configure_logging, parent_gone, stop_on_signals
@@ -94,7 +95,9 @@ class PolicyCacheService:
         self.keys = settings.keys
         self.registry = Registry(settings.cache_dir)
         self.cache = PolicyCache(settings.cache_dir)
+        # written by the serving thread and the build thread: through count() only
         self.counters: Counter[str] = Counter(dict.fromkeys(COUNTERS, 0))
+        self._counters_lock = threading.Lock()
         # ids with no registered document whose last put was refused: id -> why
         self.refused: dict[str, str] = {}
         self._status: dict[str, PolicyStatus] = {}
@@ -109,11 +112,16 @@ class PolicyCacheService:
             self._status[status.layout_id] = status
         self.session.put(self.keys.policy_status(status.layout_id), encode(status), encoding=JSON)
 
+    def count(self, name: str) -> None:
+        """Add one to a counter (from either thread)."""
+        with self._counters_lock:
+            self.counters[name] += 1
+
     def publish_stats(self) -> None:
         """Publish the counters."""
-        stats = ServiceStats(
-            service=SERVICE, instance=self.settings.instance, counters=dict(self.counters)
-        )
+        with self._counters_lock:
+            counters = dict(self.counters)
+        stats = ServiceStats(service=SERVICE, instance=self.settings.instance, counters=counters)
         self.session.put(
             self.keys.service_stats(SERVICE, self.settings.instance), encode(stats), encoding=JSON
         )
@@ -129,11 +137,11 @@ class PolicyCacheService:
             )
             self._builds.put(reg.layout_id)
         else:
-            self.counters["layouts_unchanged"] += 1
+            self.count("layouts_unchanged")
             ready = self.registry.ready(reg.layout_id)
             assert ready is not None  # register() is False only when they are
             self.publish_status(ready_status(reg.layout_id, ready))
-        self.counters["layouts_registered"] += 1
+        self.count("layouts_registered")
         log.info("registered layout %s (key %s)", reg.layout_id, reg.key)
 
     def activate(self, layout_id: str) -> None:
@@ -142,7 +150,7 @@ class PolicyCacheService:
         if self.registry.active != layout_id:
             self.registry.set_active(layout_id)
             log.info("active layout is now %s", layout_id)
-        self.counters["activations"] += 1
+        self.count("activations")
         self.session.put(self.keys.layouts_active(), encode(self.announcement()), encoding=JSON)
 
     def announcement(self) -> ActiveLayout:
@@ -198,7 +206,7 @@ class PolicyCacheService:
 
     def _reject(self, key: str, code: str, message: str) -> None:
         """Count, log and answer a refused request with a ``Rejection`` on ``rejected``."""
-        self.counters[f"rejected_{code}"] += 1
+        self.count(f"rejected_{code}")
         log.warning("rejected %s: %s: %s", key, code, message)
         body = Rejection(worker_id=None, t_s=None, code=code, message=message, key=key)
         self.session.put(self.keys.rejected(), encode(body), encoding=JSON)
@@ -208,7 +216,7 @@ class PolicyCacheService:
         """Answer a get on ``layouts/*``, ``policy/*`` or ``policy/*/status``."""
         with query:
             key = str(query.key_expr)
-            self.counters["queries"] += 1
+            self.count("queries")
             layout_id = self.keys.layout_of(key)
             if layout_id is not None:
                 self._answer_layout(query, key, layout_id)
@@ -263,7 +271,7 @@ class PolicyCacheService:
         ready = self.registry.ready(layout_id)
         if ready is not None:
             query.reply(key, ready.data, encoding="application/octet-stream")
-            self.counters["policies_served"] += 1
+            self.count("policies_served")
             return
         if self.registry.get(layout_id) is None:
             if layout_id in self.refused:
@@ -278,7 +286,7 @@ class PolicyCacheService:
             self._error(query, "building", f"tables of layout {layout_id!r} are being built")
 
     def _error(self, query: zenoh.Query, code: str, message: str) -> None:
-        self.counters[f"error_replies_{code}"] += 1
+        self.count(f"error_replies_{code}")
         query.reply_err(encode(ErrorReply(code=code, message=message)), encoding=JSON)
 
     # --- building -----------------------------------------------------------------------
@@ -296,7 +304,7 @@ class PolicyCacheService:
                 self._build(reg)
             except Exception as exc:  # a failed build must not stop the thread
                 log.exception("building layout %s failed", layout_id)
-                self.counters["builds_failed"] += 1
+                self.count("builds_failed")
                 self.registry.set_failed(layout_id, reg.key, str(exc))
                 self.publish_status(
                     PolicyStatus(layout_id=layout_id, state="failed", key=reg.key, message=str(exc))
@@ -332,7 +340,7 @@ class PolicyCacheService:
             log.warning("rebuilt %s: %s", reg.layout_id, result.rebuilt_reason)
         data = result.path.read_bytes()
         self.registry.set_ready(reg.layout_id, Ready(result.key, data, result.cached, seconds))
-        self.counters["builds_done" if not result.cached else "loaded_from_disk"] += 1
+        self.count("builds_done" if not result.cached else "loaded_from_disk")
         log.info(
             "tables of %s ready (%s, %d bytes, %.3f s)",
             reg.layout_id,
@@ -367,60 +375,56 @@ class PolicyCacheService:
             self.activate(wanted)
 
     def run(self, stop: threading.Event) -> None:
-        """Serve until ``stop`` is set."""
+        """Serve until ``stop`` is set. The zenoh declarations are closed by one
+        ``ExitStack``: the build thread stops, the last counters are published, then the
+        service token and the subscribers go."""
         keys, s = self.keys, self.session
-        # every key under layouts/ (a bad one is answered), never this session's own puts
-        layouts_sub = s.declare_subscriber(
-            keys.layout_requests(),
-            zenoh.handlers.FifoChannel(256),
-            allowed_origin=zenoh.Locality.REMOTE,
-        )
-        q_layouts = s.declare_queryable(keys.all_layouts(), zenoh.handlers.FifoChannel(256))
-        q_policy = s.declare_queryable(keys.all_policies(), zenoh.handlers.FifoChannel(256))
-        q_status = s.declare_queryable(keys.all_policy_status(), zenoh.handlers.FifoChannel(256))
-        builder = threading.Thread(target=self.build_loop, args=(stop,), name="build", daemon=True)
-        builder.start()
-        self.preload()
-        token = s.liveliness().declare_token(keys.service(SERVICE, self.settings.instance))
-        sources: list[tuple[Any, Any]] = [
-            (layouts_sub, self.on_layout_sample),
-            (q_layouts, self.on_query),
-            (q_policy, self.on_query),
-            (q_status, self.on_query),
-        ]
+        fifo = zenoh.handlers.FifoChannel
+        with ExitStack() as stack:
+            declare = stack.enter_context
+            # every key under layouts/ (a bad one is answered), never this session's own puts
+            layouts_sub = declare(
+                s.declare_subscriber(
+                    keys.layout_requests(), fifo(256), allowed_origin=zenoh.Locality.REMOTE
+                )
+            )
+            q_layouts = declare(s.declare_queryable(keys.all_layouts(), fifo(256)))
+            q_policy = declare(s.declare_queryable(keys.all_policies(), fifo(256)))
+            q_status = declare(s.declare_queryable(keys.all_policy_status(), fifo(256)))
+            builder = threading.Thread(
+                target=self.build_loop, args=(stop,), name="build", daemon=True
+            )
+            builder.start()
+            self.preload()
+            declare(s.liveliness().declare_token(keys.service(SERVICE, self.settings.instance)))
+            stack.callback(self.publish_stats)
+            stack.callback(builder.join, timeout=30)
+            stack.callback(stop.set)
+            sources: list[Source] = [
+                (layouts_sub, self.on_layout_sample),
+                (q_layouts, self.on_query),
+                (q_policy, self.on_query),
+                (q_status, self.on_query),
+            ]
+            self.serve(stop, sources)
+        log.info("stopped; counters %s", dict(self.counters))
+
+    def serve(self, stop: threading.Event, sources: list[Source]) -> None:
+        """The serving loop: one item of each source per pass, stats, parent check."""
         next_stats = next_check = time.monotonic()
-        try:
-            while not stop.is_set():
-                busy = False
-                for source, handle in sources:
-                    item = source.try_recv()
-                    if item is None:
-                        continue
-                    busy = True
-                    try:
-                        handle(item)
-                    except Exception:  # one bad message never ends the loop
-                        self.counters["internal_errors"] += 1
-                        log.exception("failed to handle a message")
-                now = time.monotonic()
-                if now >= next_stats:
-                    next_stats = now + self.settings.stats_period_s
-                    self.publish_stats()
-                if now >= next_check:
-                    next_check = now + PARENT_CHECK_S
-                    if parent_gone(self.settings.parent_pid):
-                        log.info("parent process is gone; stopping")
-                        stop.set()
-                if not busy:
-                    stop.wait(IDLE_WAIT_S)
-        finally:
-            stop.set()
-            builder.join(timeout=30)
-            self.publish_stats()
-            token.undeclare()  # type: ignore[no-untyped-call]
-            for entity in (layouts_sub, q_layouts, q_policy, q_status):
-                entity.undeclare()  # type: ignore[no-untyped-call]
-            log.info("stopped; counters %s", dict(self.counters))
+        while not stop.is_set():
+            busy = drain(sources, 1, lambda: self.count("internal_errors"))
+            now = time.monotonic()
+            if now >= next_stats:
+                next_stats = now + self.settings.stats_period_s
+                self.publish_stats()
+            if now >= next_check:
+                next_check = now + PARENT_CHECK_S
+                if parent_gone(self.settings.parent_pid):
+                    log.info("parent process is gone; stopping")
+                    stop.set()
+            if not busy:
+                stop.wait(IDLE_WAIT_S)
 
 
 def ready_status(layout_id: str, ready: Ready) -> PolicyStatus:

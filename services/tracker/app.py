@@ -43,11 +43,13 @@ from typing import Any
 
 import zenoh
 
+from services.drain import Source, drain
 from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
 from services.tracker.fetcher import ActiveFound, Fetched, Fetcher
 from services.tracker.handover import WorkerBuffer, newest_state, pending_poses, resume_track
 from services.tracker.membership import Membership
+from services.tracker.ownership import members_changed
 from services.tracker.settings import Settings, load_settings
 from services.tracker.stats import COUNTERS, POSE_TO_ESTIMATE_BUCKETS_S, Histogram
 from shared.core.carry import carry_track
@@ -465,14 +467,16 @@ class TrackerService:
         now = time.monotonic()
         self.settled_at = now + self.settings.handover_grace_s
         log.info("trackers now %s", sorted(m.members))
-        for worker in [w for w in self.tracks if not m.owns(w)]:
+        moves = members_changed(
+            m.owns, self.tracks, self.held_workers(), self.others, self.acquiring
+        )
+        for worker in moves.release:
             self.release(worker)
-        for worker in [w for w in self.held_workers() if not m.owns(w)]:
+        for worker in moves.unhold:
             self.unhold(worker)
-        for worker in self.others:
-            if m.owns(worker):
-                self.acquiring[worker] = self.settled_at
-        for worker in [w for w in self.acquiring if not m.owns(w)]:
+        for worker in moves.acquire:
+            self.acquiring[worker] = self.settled_at
+        for worker in moves.unacquire:
             del self.acquiring[worker]
 
     def on_pinned(self, sample: zenoh.Sample) -> None:
@@ -669,8 +673,11 @@ class TrackerService:
         try:
             fn(*args)
         except Exception:
-            self.counters["internal_errors"] += 1
+            self.count_internal_error()
             log.exception("failed to handle a message")
+
+    def count_internal_error(self) -> None:
+        self.counters["internal_errors"] += 1
 
     def publish_stats(self) -> None:
         """Publish the counters (drops and rejections included)."""
@@ -750,7 +757,7 @@ class TrackerService:
                 )
             stack.callback(stop.set)
             self.settled_at = time.monotonic() + self.settings.handover_grace_s
-            sources: list[tuple[Any, Any]] = [
+            sources: list[Source] = [
                 (members, self.on_member),
                 (pinned, self.on_pinned),
                 (active, self.on_active),
@@ -772,23 +779,16 @@ class TrackerService:
         for worker in list(self.tokens):
             self.drop_token(worker)
 
-    def serve(self, stop: threading.Event, poses: Any, sources: list[tuple[Any, Any]]) -> None:
+    def serve(self, stop: threading.Event, poses: Any, sources: list[Source]) -> None:
         """The serving loop: control channels, then poses, then fetch results, sweeps, stats
         and pending tokens, until ``stop`` is set."""
         next_stats = next_check = last_pass = time.monotonic()
         idle_wait = IDLE_WAIT_MIN_S
         while not stop.is_set():
-            busy = False
             now = time.monotonic()
             if now - last_pass > STALL_S:  # the time between passes, not our own work
                 self.safely(self.on_stall, now - last_pass, now)
-            for source, handle in sources:
-                for _ in range(CONTROL_BATCH):
-                    item = source.try_recv()
-                    if item is None:
-                        break
-                    busy = True
-                    self.safely(handle, item)
+            busy = drain(sources, CONTROL_BATCH, self.count_internal_error)
             for _ in range(POSE_BATCH):
                 item = poses.try_recv()
                 if item is None:

@@ -37,7 +37,7 @@ import os
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from typing import Any
 
@@ -95,9 +95,15 @@ class TrackerService:
     """Per-worker tracks on the active layout's model, and the serving loop."""
 
     def __init__(
-        self, session: zenoh.Session, settings: Settings, presence: zenoh.Session | None = None
+        self,
+        session: zenoh.Session,
+        settings: Settings,
+        presence: zenoh.Session | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.session = session
+        # monotonic seconds: every expiry, grace period and stall is timed by this clock
+        self.clock = clock
         # worker liveliness (tracked tokens, ``alive`` tokens) lives on a session of its own:
         # a zenoh session that knows thousands of liveliness tokens receives data ~60x slower
         # (measured with eclipse-zenoh 1.10: 5,000 instead of 320,000 samples/s)
@@ -170,10 +176,10 @@ class TrackerService:
             return
         payload = sample.payload.to_bytes()
         if not self.membership.owns(worker) or worker in self.acquiring:
-            self.buffer_of(worker, time.monotonic()).poses.append((key, payload))
+            self.buffer_of(worker, self.clock()).poses.append((key, payload))
             return
         if worker not in self.tracks:
-            now = time.monotonic()
+            now = self.clock()
             if now < self.settled_at:
                 # the set of trackers just changed: the previous owner may still be letting go
                 self.acquiring[worker] = self.settled_at
@@ -208,7 +214,7 @@ class TrackerService:
         self.held.append((worker, key, pose, payload, t0))
         self.counters["poses_held"] += 1
         if worker in self.tracks:
-            self.last_seen[worker] = time.monotonic()
+            self.last_seen[worker] = self.clock()
         while len(self.held) > self.settings.max_held:
             w, k, p, _, _ = self.held.popleft()
             self.counters["dropped_backlog"] += 1
@@ -255,7 +261,7 @@ class TrackerService:
             self.reject(worker, pose.t_s, rejection.code, rejection.message, key)
             return
         self.counters["poses_accepted"] += 1
-        self.last_seen[worker] = time.monotonic()
+        self.last_seen[worker] = self.clock()
         if fresh:
             self.tokens_due[worker] = None  # declared off the pose path (see declare_tokens)
         belief = track.belief
@@ -311,7 +317,7 @@ class TrackerService:
                 self.counters[f"workers_resumed_from_{found.source}"] += 1
                 self.resumed.add(worker)
                 self.tracks[worker] = track
-                self.last_seen[worker] = time.monotonic()
+                self.last_seen[worker] = self.clock()
                 self.tokens_due[worker] = None  # declared off the pose path (declare_tokens)
         start = time.perf_counter() if t0 is None else t0
         for key, payload in pending_poses(buf, after_t_s):
@@ -334,7 +340,7 @@ class TrackerService:
     def release(self, worker: str) -> None:
         """Stop tracking a worker that now belongs to another tracker: publish its state for
         the new owner, keep what a take-over back would need."""
-        track, seq, buf = self.let_go(worker, time.monotonic())
+        track, seq, buf = self.let_go(worker, self.clock())
         if self.track_layout is not None and self.track_goals is not None:
             body = encode(
                 TrackHandover(
@@ -421,7 +427,7 @@ class TrackerService:
             self.counters["foreign_intents_for_tracked"] += 1
             if not self.stale_if_behind(worker, payload):
                 return
-        self.buffer_of(worker, time.monotonic()).intents.append(payload)
+        self.buffer_of(worker, self.clock()).intents.append(payload)
 
     def stale_if_behind(self, worker: str, payload: bytes) -> bool:
         """Drop this tracker's track of ``worker`` when another tracker published a later
@@ -430,7 +436,7 @@ class TrackerService:
         theirs = seq_of(payload)
         if theirs is None or theirs <= self.seq.get(worker, 0):
             return False
-        self.let_go(worker, time.monotonic())  # the newer state is appended after ours
+        self.let_go(worker, self.clock())  # the newer state is appended after ours
         self.counters["tracks_found_stale"] += 1
         log.warning("dropped the stale track of %s (another tracker is at seq %d)", worker, theirs)
         return True
@@ -443,7 +449,7 @@ class TrackerService:
         payload = sample.payload.to_bytes()
         if worker in self.tracks and not self.stale_if_behind(worker, payload):
             return
-        self.buffer_of(worker, time.monotonic()).handover = payload
+        self.buffer_of(worker, self.clock()).handover = payload
 
     def on_expired(self, sample: zenoh.Sample) -> None:
         """Another tracker expired a worker: forget its estimates (a new track starts)."""
@@ -464,7 +470,7 @@ class TrackerService:
         changed = m.join(instance) if sample.kind == zenoh.SampleKind.PUT else m.leave(instance)
         if not changed:
             return
-        now = time.monotonic()
+        now = self.clock()
         self.settled_at = now + self.settings.handover_grace_s
         log.info("trackers now %s", sorted(m.members))
         moves = members_changed(
@@ -498,7 +504,7 @@ class TrackerService:
         """Move a worker's held poses to its buffer (it now belongs to another tracker)."""
         self.last_seen.pop(worker, None)
         keep: deque[Held] = deque()
-        now = time.monotonic()
+        now = self.clock()
         for item in self.held:
             if item[0] == worker:
                 self.buffer_of(worker, now).poses.append((item[1], item[3]))
@@ -512,7 +518,7 @@ class TrackerService:
         if worker is None or sample.kind != zenoh.SampleKind.DELETE:
             return
         if worker in self.tracks:
-            self.expire(worker, "gone", time.monotonic())
+            self.expire(worker, "gone", self.clock())
         else:
             self.others.pop(worker, None)
             self.acquiring.pop(worker, None)
@@ -539,7 +545,7 @@ class TrackerService:
                 continue
             worker = self.keys.worker_of(str(reply.ok.key_expr), "intent", self.ns)
             if worker is not None:
-                self.buffer_of(worker, time.monotonic()).intents.append(reply.ok.payload.to_bytes())
+                self.buffer_of(worker, self.clock()).intents.append(reply.ok.payload.to_bytes())
                 n += 1
         if n:
             log.info("received the last estimates of %d workers from the live trackers", n)
@@ -654,7 +660,7 @@ class TrackerService:
             len(self.tracks),
             len(self.held),
         )
-        self.take_over_due(time.monotonic())
+        self.take_over_due(self.clock())
         while self.held and self.model is not None:
             worker, key, pose, _, t0 = self.held.popleft()
             if worker not in self.tracks and worker in self.others:
@@ -756,7 +762,7 @@ class TrackerService:
                     s.liveliness().declare_token(keys.pinned_tracker(ns, self.settings.instance))
                 )
             stack.callback(stop.set)
-            self.settled_at = time.monotonic() + self.settings.handover_grace_s
+            self.settled_at = self.clock() + self.settings.handover_grace_s
             sources: list[Source] = [
                 (members, self.on_member),
                 (pinned, self.on_pinned),
@@ -782,10 +788,10 @@ class TrackerService:
     def serve(self, stop: threading.Event, poses: Any, sources: list[Source]) -> None:
         """The serving loop: control channels, then poses, then fetch results, sweeps, stats
         and pending tokens, until ``stop`` is set."""
-        next_stats = next_check = last_pass = time.monotonic()
+        next_stats = next_check = last_pass = self.clock()
         idle_wait = IDLE_WAIT_MIN_S
         while not stop.is_set():
-            now = time.monotonic()
+            now = self.clock()
             if now - last_pass > STALL_S:  # the time between passes, not our own work
                 self.safely(self.on_stall, now - last_pass, now)
             busy = drain(sources, CONTROL_BATCH, self.count_internal_error)
@@ -798,7 +804,7 @@ class TrackerService:
             while not self.fetcher.results.empty():
                 busy = True
                 self.safely(self.on_fetched, self.fetcher.results.get_nowait())
-            now = time.monotonic()
+            now = self.clock()
             if now >= next_check:
                 next_check = now + SWEEP_PERIOD_S
                 self.safely(self.sweep, now)
@@ -813,7 +819,7 @@ class TrackerService:
             if self.tokens_due:
                 busy = True
                 self.safely(self.declare_tokens, TOKENS_PER_ITERATION)
-            last_pass = time.monotonic()
+            last_pass = self.clock()
             if busy:
                 idle_wait = IDLE_WAIT_MIN_S
             else:

@@ -57,3 +57,37 @@ def test_no_command_imports_another_command() -> None:
             continue
         for name in imports_of(path):
             assert not name.endswith("_cmd"), f"{path.relative_to(ROOT)} imports {name}"
+
+
+def test_the_compiled_path_imports_only_the_core() -> None:
+    for path in py_files("shared/fast"):
+        for name in imports_of(path):
+            if name.startswith("shared"):
+                assert name.startswith(("shared.core", "shared.fast")), (
+                    f"{path.relative_to(ROOT)} imports {name}"
+                )
+
+
+SERVICE_PACKAGES = ("tracker", "policy_cache", "gateway", "simulator")
+SHARED_SERVICE_MODULES = (
+    "services.session",
+    "services.process",
+    "services.flags",
+    "services.drain",
+)
+
+
+def test_service_packages_do_not_import_each_others_internals() -> None:
+    """A service package imports itself and what every service shares; the command line
+    imports each package's entry point (``app`` or ``main``) only."""
+    for pkg in (*SERVICE_PACKAGES, "cli"):
+        for path in py_files(f"services/{pkg}"):
+            for name in imports_of(path):
+                if not name.startswith("services.") or name.startswith(f"services.{pkg}"):
+                    continue
+                _, target, *module = name.split(".")
+                entry = (
+                    pkg == "cli" and target in SERVICE_PACKAGES and module in (["app"], ["main"])
+                )
+                shared = name in SHARED_SERVICE_MODULES
+                assert entry or shared, f"{path.relative_to(ROOT)} imports {name}"

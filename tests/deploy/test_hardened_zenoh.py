@@ -110,8 +110,9 @@ class Inbox:
 
 
 def replies(session: zenoh.Session, key: str) -> list[str]:
+    """The ok replies other sessions give to ``get key`` (never this session's own)."""
     got = []
-    for reply in session.get(key, timeout=2.0):
+    for reply in session.get(key, timeout=2.0, allowed_destination=zenoh.Locality.REMOTE):
         if reply.ok is not None:
             got.append(reply.ok.payload.to_bytes().decode())
     return got
@@ -176,7 +177,11 @@ def test_only_the_policy_cache_answers_policy_queries(site: Site) -> None:
         key = "aislesight/policy/paper-20x20"
         cache.declare_queryable(key, lambda q: q.reply(key, b"cache"))
         tracker.declare_queryable(key, lambda q: q.reply(key, b"impostor"))
-        time.sleep(SETTLE_S)
+        # the declarations reach the router at their own pace (a loaded machine): wait for the
+        # cache's answer, then the answers are exactly the cache's, whoever asks
+        deadline = time.monotonic() + 10.0
+        while not replies(reader, key) and time.monotonic() < deadline:
+            time.sleep(SETTLE_S)
         assert replies(reader, key) == ["cache"]
         assert replies(tracker, key) == ["cache"]
 

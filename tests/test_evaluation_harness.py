@@ -242,3 +242,18 @@ def test_the_recommended_open_floor_model_section_is_the_measured_variant() -> N
     measured = parse_variants([], [re.findall(r"--variant (open-floor:\S+)", doc)[0]])
     v = measured["open-floor"]
     assert (loaded.model, loaded.hmm, loaded.tracking) == (v.model, v.hmm, v.tracking)
+
+
+def test_the_builder_gives_the_stored_tables_with_or_without_a_cache(tmp_path: Path) -> None:
+    from shared.core.params import ModelParams
+    from shared.evaluation.harness import make_builder
+    from tests.helpers import layout_from_rows
+
+    lay = layout_from_rows(["....", ".#..", "...."], {"a": (3, 2), "b": (0, 0)})
+    params = ModelParams()
+    plain = make_builder(None)(lay, params)
+    cached = make_builder(tmp_path)(lay, params)
+    again = make_builder(tmp_path)(lay, params)  # a hit
+    for name in ("q", "v", "theta_goal"):
+        assert np.array_equal(getattr(plain, name), getattr(cached, name)), name
+        assert np.array_equal(getattr(cached, name), getattr(again, name)), name

@@ -170,8 +170,11 @@ Observer = Callable[[Walk], FloatArray]
 
 
 def make_builder(cache_dir: Path | None) -> Builder:
-    """The compiled table build, through a :class:`~shared.policy_store.PolicyCache` if given."""
+    """The compiled table build, through a :class:`~shared.policy_store.PolicyCache` if given;
+    either way the tables are exactly as a policy file stores them (the figures never depend on
+    whether a cache was used)."""
     from shared.fast.build import build_policy_fast
+    from shared.policy_store import as_stored, policy_key
 
     if cache_dir is None:
         memo: dict[tuple[str, ModelParams], PolicyTables] = {}
@@ -180,7 +183,9 @@ def make_builder(cache_dir: Path | None) -> Builder:
             key = (lay.fingerprint(), params)
             if key not in memo:  # variants that share the MDP share its tables
                 memo.clear()
-                memo[key] = build_policy_fast(lay, params)
+                memo[key] = as_stored(
+                    build_policy_fast(lay, params), policy_key(lay, params), params
+                )
             return memo[key]
 
         return build

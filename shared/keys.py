@@ -288,13 +288,7 @@ class KeySpace:
 
     def tracker_member_of(self, key: str) -> tuple[str, str] | None:
         """``(pool, instance)`` of a ``trackers/{pool}/{instance}`` key, or ``None``."""
-        head = f"{self.root}/trackers/"
-        if not key.startswith(head):
-            return None
-        parts = key[len(head) :].split("/")
-        if len(parts) != 2 or not all(map(valid_id, parts)):
-            return None
-        return parts[0], parts[1]
+        return self._two_chunks(key, "trackers/")
 
     def all_services(self, service: str | None = None) -> str:
         """Liveliness tokens of every instance (of one service, or of all)."""
@@ -307,10 +301,14 @@ class KeySpace:
     def service_of(self, key: str) -> tuple[str, str] | None:
         """``(service, instance)`` of a ``services/{service}/{instance}`` token key, or
         ``None``."""
-        head = f"{self.root}/services/"
-        if not key.startswith(head):
+        return self._two_chunks(key, "services/")
+
+    def _two_chunks(self, key: str, head: str) -> tuple[str, str] | None:
+        """The two ids after ``root/head`` in ``key`` (and nothing more), or ``None``."""
+        prefix = f"{self.root}/{head}"
+        if not key.startswith(prefix):
             return None
-        parts = key[len(head) :].split("/")
+        parts = key[len(prefix) :].split("/")
         if len(parts) != 2 or not all(map(valid_id, parts)):
             return None
         return parts[0], parts[1]

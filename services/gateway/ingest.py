@@ -15,6 +15,7 @@ from typing import Any
 
 import zenoh
 
+from services.drain import drain
 from services.gateway.settings import GatewaySettings
 from services.gateway.state import GatewayState
 from services.process import parent_gone
@@ -140,20 +141,13 @@ class Ingest:
         self.ready.set()
         self._initial_queries()
         next_house = next_stats = time.monotonic()
+
+        def count_error() -> None:
+            st.counters["internal_errors"] += 1
+
         try:
             while not self.stop.is_set():
-                busy = False
-                for sub, handle in subs:
-                    for _ in range(BATCH):
-                        sample = sub.try_recv()
-                        if sample is None:
-                            break
-                        busy = True
-                        try:
-                            handle(sample)
-                        except Exception:
-                            st.counters["internal_errors"] += 1
-                            log.exception("failed to handle a sample on %s", sample.key_expr)
+                busy = drain(subs, BATCH, count_error)
                 if busy:
                     self.notify()
                 now = time.monotonic()

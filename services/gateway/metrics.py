@@ -44,22 +44,15 @@ class StateCollector(Collector):
         yield _counter("estimate_seq_gaps", "Jumps in a worker's seq (lost estimates).", c)
         yield _counter("sse_clients_dropped", "SSE clients dropped for falling behind.", c)
         yield _counter("workers_forgotten", "Workers forgotten after forget_after_s.", c)
-        rejected = CounterMetricFamily(
-            "aislesight_poses_rejected",
-            "Pose rejections published by the trackers, by reason.",
-            labels=["reason"],
-        )
-        for code, n in sorted(st.rejected_by_code.items()):
-            rejected.add_metric([code], n)
-        yield rejected
-        refused = CounterMetricFamily(
-            "aislesight_requests_rejected",
+        yield _by_reason(
+            "poses_rejected", "Pose rejections published by the trackers, by reason.",
+            st.rejected_by_code,
+        )  # fmt: skip
+        yield _by_reason(
+            "requests_rejected",
             "Site-wide rejections (bad keys, refused layout requests), by reason.",
-            labels=["reason"],
+            st.site_rejected_by_code,
         )
-        for code, n in sorted(st.site_rejected_by_code.items()):
-            refused.add_metric([code], n)
-        yield refused
         yield GaugeMetricFamily(
             "aislesight_known_workers", "Workers the gateway holds an estimate of.",
             value=len(st.workers),
@@ -104,6 +97,13 @@ class StateCollector(Collector):
 def _counter(name: str, doc: str, counters: Any) -> CounterMetricFamily:
     family = CounterMetricFamily(f"aislesight_{name}", doc)
     family.add_metric([], counters.get(name, 0))
+    return family
+
+
+def _by_reason(name: str, doc: str, counts: Any) -> CounterMetricFamily:
+    family = CounterMetricFamily(f"aislesight_{name}", doc, labels=["reason"])
+    for code, n in sorted(counts.items()):
+        family.add_metric([code], n)
     return family
 
 

@@ -8,9 +8,10 @@ File layout (little-endian)::
     arrays                    raw bytes, in header order
     sha256                    32 bytes, over everything before it
 
-``q``, ``v`` and ``theta_goal`` are stored as float32 when that changes no decision (same optimal
-and worst action and the same consistency of every action in every state, observations within
-1e-4); otherwise as float64. ``reachable`` is bit-packed;
+``q`` and ``v`` are stored as float32 when that changes no decision (same optimal and worst
+action and the same consistency of every action in every state, observations within 1e-4);
+otherwise as float64. ``theta_goal`` is always float64: an incremental rebuild reuses it, and
+its result must equal a cold build's bit for bit. ``reachable`` is bit-packed;
 ``region_box`` (what an incremental rebuild needs) is int16. Files are written to a temporary name,
 fsynced and renamed, so a reader never sees a partial file; a file whose checksum or header does
 not verify is reported, never served.
@@ -109,7 +110,7 @@ def _encode(tables: PolicyTables, key: str, params: ModelParams) -> list[bytes |
     arrays = {
         "q": np.ascontiguousarray(tables.q, dtype=precision),
         "v": np.ascontiguousarray(tables.v, dtype=precision),
-        "theta_goal": np.ascontiguousarray(tables.theta_goal, dtype=precision),
+        "theta_goal": np.ascontiguousarray(tables.theta_goal, dtype=np.float64),
         "reachable": np.packbits(tables.reachable, axis=None),
     }
     if tables.region_box is not None:

@@ -131,3 +131,12 @@ def test_region_boxes_survive_a_round_trip(tmp_path: Path) -> None:
     back = load_tables(tmp_path / "f.aislpol")
     assert back.region_box is not None and fast.region_box is not None
     assert np.array_equal(back.region_box, fast.region_box)
+
+
+def test_orientations_are_stored_at_full_precision(tmp_path: Path) -> None:
+    """An incremental rebuild reuses stored orientations: they must be a cold build's exactly."""
+    built = build_policy(LAY, ModelParams())
+    save_tables(tmp_path / "t.aislpol", built, "k", ModelParams())
+    loaded = load_tables(tmp_path / "t.aislpol")
+    assert loaded.q.dtype == np.float64 and np.array_equal(loaded.q, built.q.astype(np.float32))
+    assert np.array_equal(loaded.theta_goal, built.theta_goal)

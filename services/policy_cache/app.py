@@ -35,12 +35,15 @@ import zenoh
 
 from services.drain import Source, drain
 from services.policy_cache.registry import Ready, Registered, Registry, parse_registration
+from services.policy_cache.seeds import Seed, Seeds
 from services.policy_cache.settings import Settings, load_settings
 from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
+from shared.core.mdp import Progress
+from shared.core.policy import PolicyTables
 from shared.keys import ACTIVE
 from shared.layout_file import LayoutFileError, parse_layout_json
-from shared.policy_store import PolicyCache
+from shared.policy_store import PolicyCache, PolicyStoreError, load_tables
 from shared.wire import (
     ActiveLayout,
     ErrorReply,
@@ -75,6 +78,7 @@ COUNTERS = (
     "layouts_unchanged",
     "activations",
     "builds_done",
+    "builds_incremental",
     "loaded_from_disk",
     "builds_failed",
     "queries",
@@ -104,6 +108,7 @@ class PolicyCacheService:
         self._status_lock = threading.Lock()
         self._all_status = zenoh.KeyExpr(settings.keys.all_policy_status())
         self._builds: queue.Queue[str] = queue.Queue()
+        self.seeds = Seeds()  # the build thread's only
 
     # --- status -------------------------------------------------------------------------
     def publish_status(self, status: PolicyStatus) -> None:
@@ -312,7 +317,65 @@ class PolicyCacheService:
 
     def _build(self, reg: Registered) -> None:
         from shared.fast.build import build_policy_fast  # numba: imported where it is used
+        from shared.fast.incremental import rebuild
 
+        progress = self._progress(reg)
+        seed, old = self._seed_for(reg)
+        start = time.perf_counter()
+        if seed is None or old is None:
+            result = self.cache.get_or_build(
+                reg.loaded.layout,
+                reg.loaded.model,
+                lambda lay, params: build_policy_fast(lay, params, progress=progress),
+            )
+            message = ""
+        else:
+            result = self.cache.get_or_build(
+                reg.loaded.layout,
+                reg.loaded.model,
+                lambda lay, params: rebuild(seed.layout, old, lay, params, progress),
+            )
+            message = incremental_message(seed, reg)
+        seconds = time.perf_counter() - start
+        if result.rebuilt_reason:
+            log.warning("rebuilt %s: %s", reg.layout_id, result.rebuilt_reason)
+        data = result.path.read_bytes()
+        ready = Ready(result.key, data, result.cached, seconds, "" if result.cached else message)
+        self.registry.set_ready(reg.layout_id, ready)
+        self.seeds.add(Seed(reg.layout_id, reg.loaded.layout, result.key), reg.loaded.model)
+        self.count("builds_done" if not result.cached else "loaded_from_disk")
+        if ready.message:
+            self.count("builds_incremental")
+        log.info(
+            "tables of %s ready (%s, %d bytes, %.3f s)",
+            reg.layout_id,
+            "loaded from disk" if result.cached else ready.message or "built",
+            len(data),
+            seconds,
+        )
+        self.publish_status(ready_status(reg.layout_id, ready))
+
+    def _seed_for(self, reg: Registered) -> tuple[Seed | None, PolicyTables | None]:
+        """The closest cached tables to rebuild ``reg`` from, loaded; ``(None, None)`` when
+        its own tables are on disk, when none is close enough, or when the seed's file is
+        gone or does not verify (then forgotten: the build is cold)."""
+        if not self.settings.incremental or self.cache.path_for(reg.key).exists():
+            return None, None
+        seed = self.seeds.closest(reg.loaded.layout, reg.loaded.model, reg.key)
+        if seed is None:
+            return None, None
+        try:
+            old = load_tables(self.cache.path_for(seed.key), expect_key=seed.key)
+        except PolicyStoreError as exc:
+            log.warning("not rebuilding %s from %s: %s", reg.layout_id, seed.layout_id, exc)
+            self.seeds.forget(seed.key)
+            return None, None
+        if old.region_box is None or old.goal_ids != seed.layout.goal_ids:
+            return None, None
+        return seed, old
+
+    def _progress(self, reg: Registered) -> Progress:
+        """A progress callback that publishes ``reg``'s building status, at least every 5 %."""
         last: list[tuple[str, float]] = [("", -1.0)]
 
         def progress(phase: str, fraction: float) -> None:
@@ -329,28 +392,7 @@ class PolicyCacheService:
                     )
                 )
 
-        start = time.perf_counter()
-        result = self.cache.get_or_build(
-            reg.loaded.layout,
-            reg.loaded.model,
-            lambda lay, params: build_policy_fast(lay, params, progress=progress),
-        )
-        seconds = time.perf_counter() - start
-        if result.rebuilt_reason:
-            log.warning("rebuilt %s: %s", reg.layout_id, result.rebuilt_reason)
-        data = result.path.read_bytes()
-        self.registry.set_ready(reg.layout_id, Ready(result.key, data, result.cached, seconds))
-        self.count("builds_done" if not result.cached else "loaded_from_disk")
-        log.info(
-            "tables of %s ready (%s, %d bytes, %.3f s)",
-            reg.layout_id,
-            "loaded from disk" if result.cached else "built",
-            len(data),
-            seconds,
-        )
-        self.publish_status(
-            ready_status(reg.layout_id, Ready(result.key, data, result.cached, seconds))
-        )
+        return progress
 
     # --- start-up and loop --------------------------------------------------------------
     def preload(self) -> None:
@@ -438,7 +480,16 @@ def ready_status(layout_id: str, ready: Ready) -> PolicyStatus:
         cached=ready.cached,
         nbytes=len(ready.data),
         build_s=ready.build_s,
+        message=ready.message,
     )
+
+
+def incremental_message(seed: Seed, reg: Registered) -> str:
+    """What a ready status says about an incremental rebuild (``PolicyStatus.message``)."""
+    from shared.fast.incremental import changed_tiles  # numba: imported where it is used
+
+    n = changed_tiles(seed.layout, reg.loaded.layout)
+    return f"rebuilt incrementally from the tables of layout {seed.layout_id!r} ({n} tiles changed)"
 
 
 def parse_layout_name(text: str, source: str) -> str:

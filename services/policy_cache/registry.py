@@ -34,12 +34,14 @@ class Registered:
 
 @dataclass(frozen=True)
 class Ready:
-    """Built tables of one layout: the policy file's bytes."""
+    """Built tables of one layout: the policy file's bytes; ``message`` names the cached tables
+    an incremental rebuild started from (empty for a cold build or a load)."""
 
     key: str
     data: bytes
     cached: bool
     build_s: float
+    message: str = ""
 
 
 def parse_registration(layout_id: str, text: str) -> Registered:

@@ -33,6 +33,9 @@ class Settings:
         parent_pid: Stop when this process is gone (set by ``aislesight up``).
         zenoh_config: A zenoh configuration file (``--zenoh-config`` or ``$ZENOH_CONFIG``),
             the base of every session's config (see :func:`services.session.client_config`).
+        incremental: Rebuild a changed layout from the closest cached tables (default); off
+            (``--cold-rebuilds``), every new layout is built cold, as before incremental
+            rebuilds (kept for comparison).
     """
 
     connect: tuple[str, ...]
@@ -43,6 +46,7 @@ class Settings:
     stats_period_s: float = 5.0
     parent_pid: int | None = None
     zenoh_config: Path | None = None
+    incremental: bool = True
 
 
 def parser() -> argparse.ArgumentParser:
@@ -65,6 +69,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--instance", help="instance id (default <host>-<pid>)")
     p.add_argument("--stats-period-s", type=float, default=5.0)
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
+    p.add_argument(
+        "--cold-rebuilds",
+        action="store_true",
+        help="build every new layout cold instead of from the closest cached tables",
+    )
     return p
 
 
@@ -85,4 +94,5 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         stats_period_s=args.stats_period_s,
         parent_pid=args.parent_pid,
         zenoh_config=config_file,
+        incremental=not args.cold_rebuilds,
     )

@@ -17,6 +17,7 @@ and cell are unchanged).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -30,6 +31,46 @@ from shared.core.policy import PolicyTables, build_policy
 from shared.fast.build import build_policy_fast, orientations, path_summaries, value_iteration
 
 BLOCKED = -2
+MAX_CHANGED_FRACTION = 0.05
+"""Most tiles (a fraction of the map's) that may differ for an incremental rebuild to be tried:
+beyond that most orientations are recomputed anyway."""
+
+
+def changed_tiles(old: Layout, new: Layout) -> int | None:
+    """Tiles blocked or freed between two layouts, or ``None`` when ``old`` cannot seed an
+    incremental rebuild of ``new`` (another map size or cell size, or no goal kept with its id
+    and cell)."""
+    if old.free.shape != new.free.shape or old.cell_size_m != new.cell_size_m:
+        return None
+    if not {(g.id, g.cell) for g in old.goals} & {(g.id, g.cell) for g in new.goals}:
+        return None
+    return int(np.count_nonzero(old.free != new.free))
+
+
+def closest(
+    new: Layout, candidates: Sequence[Layout], max_fraction: float = MAX_CHANGED_FRACTION
+) -> int | None:
+    """Index of the candidate whose tables an incremental rebuild of ``new`` should start from:
+    the fewest changed tiles (at most ``max_fraction`` of the map's), then the most goals kept,
+    then the latest in ``candidates``; ``None`` when no candidate qualifies.
+
+    >>> from shared.core.layout import Goal, parse_grid
+    >>> a = Layout("a", parse_grid(["....", ".#..", "...."]), (Goal("g", (0, 0)),))
+    >>> b = Layout("b", parse_grid(["....", "..#.", "...."]), (Goal("g", (0, 0)),))
+    >>> closest(b, [a], max_fraction=0.2), closest(b, [a], max_fraction=0.1)
+    (0, None)
+    """
+    limit = max_fraction * new.free.size
+    best: tuple[int, int, int] | None = None
+    for i, old in enumerate(candidates):
+        n = changed_tiles(old, new)
+        if n is None or n > limit:
+            continue
+        kept = len({(g.id, g.cell) for g in old.goals} & {(g.id, g.cell) for g in new.goals})
+        rank = (n, -kept, -i)
+        if best is None or rank < best:
+            best = rank
+    return None if best is None else -best[2]
 
 
 def _dist_grid(layout: Layout, g: int, connectivity: int) -> npt.NDArray[np.float64]:

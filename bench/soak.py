@@ -282,8 +282,8 @@ class Sampler:
             return None
         fields = stat[stat.rindex(")") + 2 :].split()
         cpu = (int(fields[11]) + int(fields[12])) / TICK_S
-        rss = next(int(line.split()[1]) for line in status.splitlines() if line.startswith("VmRSS"))
-        return cpu, rss / 1024
+        rss = [int(line.split()[1]) for line in status.splitlines() if line.startswith("VmRSS")]
+        return (cpu, rss[0] / 1024) if rss else None  # a zombie has no VmRSS
 
     def _loop(self) -> None:
         while not self._stop.is_set():

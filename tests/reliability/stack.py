@@ -72,11 +72,16 @@ class Stack:
         self.procs["router"] = start_router(self.endpoint, self.log_dir)
         return self.procs["router"]
 
-    def start_cache(self, name: str = "cache", cache_dir: Path | None = None, *extra: str) -> Proc:
+    def start_cache(
+        self, name: str = "cache", cache_dir: Path | None = None, layout: Path | None = LAYOUT
+    ) -> Proc:
+        """Policy cache ``name`` on ``cache_dir`` (default ``base/cache``), registering and
+        activating ``layout`` (none: only what the directory holds)."""
         folder = cache_dir or self.base / "cache"
+        flags = ["--layout", str(layout)] if layout is not None else []
         self.procs[name] = start_service(
             "services.policy_cache", self.endpoint, self.log_dir, "--cache-dir", str(folder),
-            "--layout", str(LAYOUT), "--stats-period-s", "0.5", "--instance", name, *extra,
+            "--stats-period-s", "0.5", "--instance", name, *flags,
         )  # fmt: skip
         return self.procs[name]
 

@@ -7,10 +7,9 @@ non-finite numbers.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
-from typing import TYPE_CHECKING, Any, Literal, TypeVar, get_type_hints
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import (
@@ -21,10 +20,9 @@ from pydantic import (
     StrictInt,
     StrictStr,
     ValidationError,
-    create_model,
 )
 
-from shared.core.intent import Belief, Estimate, IntentModel, Track
+from shared.core.intent import Belief, IntentModel, StepOutcome, Track
 from shared.core.motion import MotionState, Pose
 from shared.estimate_record import estimate_record
 
@@ -132,34 +130,14 @@ class PoseSample(Message):
         return Pose(self.t_s, self.x_m, self.y_m, self.heading_rad)
 
 
-def _wire_model_of(record: type[Any], name: str) -> type[WireModel]:
-    """A wire model with the fields (names, types, defaults) of the frozen dataclass
-    ``record``, so that the two cannot drift apart."""
-    hints = get_type_hints(record)
-    fields: Any = {f.name: (hints[f.name], f.default) for f in dataclasses.fields(record)}
-    return create_model(
-        name,
-        __base__=WireModel,
-        __doc__=f"The fields of ``{record.__module__}.{record.__qualname__}``.",
-        __module__=__name__,
-        **fields,
-    )
-
-
-if TYPE_CHECKING:
-    MotionStateWire = WireModel
-else:
-    MotionStateWire = _wire_model_of(MotionState, "MotionStateWire")
-_MOTION_FIELDS = tuple(f.name for f in dataclasses.fields(MotionState))
-
-
 class TrackState(WireModel):
     """A worker's resumable state after a step: HMM belief and motion state."""
 
     delta: list[float]
     recent: list[list[float]]
     step: int = Field(ge=0)
-    motion: MotionStateWire
+    motion: MotionState
+    """The core's record itself (validated, and encoded field by field, like a model)."""
     resumable: bool = True
     """False on every step but the last of the steps one pose revealed: ``motion`` already
     holds the state after that pose, so a tracker resuming the worker resumes from the last
@@ -367,7 +345,7 @@ def track_state(track: Track, resumable: bool = True) -> TrackState:
         recent=[[float(v) for v in o] for o in track.belief.recent],
         step=track.belief.step,
         resumable=resumable,
-        motion=MotionStateWire.model_validate(track.motion, from_attributes=True),
+        motion=track.motion,
     )
 
 
@@ -381,32 +359,24 @@ def track_from_state(state: TrackState, n_goals: int) -> Track:
         raise ValueError(f"track state does not fit {n_goals} goals")
     if not math.isclose(sum(state.delta), 1.0, abs_tol=1e-6):
         raise ValueError(f"track state scores sum to {sum(state.delta)}, not 1")
-    motion = MotionState(**{name: getattr(state.motion, name) for name in _MOTION_FIELDS})
     belief = Belief(
         delta=np.array(state.delta, dtype=np.float64),
         recent=tuple(np.array(o, dtype=np.float64) for o in state.recent),
         step=state.step,
     )
-    return Track(motion=motion, belief=belief)
+    return Track(motion=state.motion, belief=belief)
 
 
 def intent_estimate(
-    model: IntentModel,
-    est: Estimate,
-    track: Track,
-    *,
-    worker_id: str,
-    layout_id: str,
-    seq: int,
-    resumable: bool = True,
+    model: IntentModel, step: StepOutcome, *, worker_id: str, layout_id: str, seq: int
 ) -> IntentEstimate:
-    """The wire message of one step: ``replay``'s record plus identity, ``seq`` and the state
-    of ``track`` (the worker's track after this step; ``resumable`` as in :class:`TrackState`)."""
-    record = estimate_record(model, est)
+    """The wire message of one step (one of :meth:`~shared.core.intent.Advance.outcomes`):
+    ``replay``'s record plus identity, ``seq`` and the worker's track after the step."""
+    record = estimate_record(model, step.estimate)
     return IntentEstimate(
         worker_id=worker_id,
         layout_id=layout_id,
         seq=seq,
-        track=track_state(track, resumable),
+        track=track_state(step.track, step.resumable),
         **record,
     )

@@ -89,17 +89,18 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
     if args.format == "table":
         out.write(_table_header(model, with_worker) + "\n")
     for row in rows:
-        track = tracks.get(row.worker) or new_track(model)
-        track, estimates, rejection = advance(model, track, row.pose)
-        if rejection is not None:
-            message = f"{args.trajectory}:{row.line}: worker {row.worker!r}: {rejection.message}"
+        result = advance(model, tracks.get(row.worker) or new_track(model), row.pose)
+        if result.rejection is not None:
+            message = (
+                f"{args.trajectory}:{row.line}: worker {row.worker!r}: {result.rejection.message}"
+            )
             if not args.skip_invalid:
                 print(f"aislesight replay: {message}", file=sys.stderr)
                 return 1
             print(f"aislesight replay: skipped {message}", file=sys.stderr)
             continue
-        tracks[row.worker] = track
-        for est in estimates:
+        tracks[row.worker] = result.track
+        for est in result.estimates:
             history.setdefault(row.worker, []).append(est)
             _emit(out, args.format, model, est, row.worker if with_worker else None)
     if args.plot is not None:

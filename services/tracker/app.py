@@ -53,8 +53,7 @@ from services.tracker.ownership import members_changed
 from services.tracker.settings import Settings, load_settings
 from services.tracker.stats import COUNTERS, POSE_TO_ESTIMATE_BUCKETS_S, Histogram
 from shared.core.carry import carry_track
-from shared.core.intent import IntentModel, Track, apply_step, new_track
-from shared.core.motion import ingest_pose
+from shared.core.intent import IntentModel, Track, advance, new_track
 from shared.wire import (
     ActiveLayout,
     PolicyStatus,
@@ -254,43 +253,27 @@ class TrackerService:
         fresh = track is None
         if track is None:
             track = new_track(model)
-        motion, steps, rejection = ingest_pose(
-            model.layout, model.tracking, track.motion, pose.to_pose(), model.connectivity
-        )
-        if rejection is not None:
-            self.reject(worker, pose.t_s, rejection.code, rejection.message, key)
+        result = advance(model, track, pose.to_pose())
+        if result.rejection is not None:
+            self.reject(worker, pose.t_s, result.rejection.code, result.rejection.message, key)
             return
         self.counters["poses_accepted"] += 1
         self.last_seen[worker] = self.clock()
         if fresh:
             self.tokens_due[worker] = None  # declared off the pose path (see declare_tokens)
-        belief = track.belief
-        if not steps:
-            self.tracks[worker] = Track(motion=motion, belief=belief)
-            return
         out_key = self.keys.worker_intent(worker, self.ns)
         observe = self.latency.observe
-        last = len(steps) - 1
-        for i, step in enumerate(steps):
-            belief, est = apply_step(model, belief, step)
+        for step in result.outcomes():
             seq = self.seq.get(worker, 0) + 1
             self.seq[worker] = seq
-            message = intent_estimate(
-                model,
-                est,
-                Track(motion=motion, belief=belief),
-                worker_id=worker,
-                layout_id=self.active,
-                seq=seq,
-                resumable=i == last,
-            )
+            message = intent_estimate(model, step, worker_id=worker, layout_id=self.active, seq=seq)
             body = encode(message)
             self.session.put(out_key, body, encoding=JSON, attachment=self.pool_tag)
             observe(time.perf_counter() - t0)
             self.counters["intents_published"] += 1
-            if i == last:
+            if step.resumable:
                 self.latest[worker] = body
-        self.tracks[worker] = Track(motion=motion, belief=belief)
+        self.tracks[worker] = result.track
 
     def take_over(self, worker: str, t0: float | None = None) -> Track | None:
         """Start tracking ``worker``: resume from the newest state kept for it (the hand-over

@@ -6,6 +6,7 @@ Hidden-state order: goals ``0..N-1``, then ``unknown`` (index ``N``), then ``irr
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -104,21 +105,28 @@ def emission_row(o: FloatArray, phi_value: float, p: HmmParams) -> FloatArray:
 
 
 @dataclass(frozen=True)
-class ViterbiStep:
-    """One Viterbi update.
+class HmmStep:
+    """One filtering step of the desire HMM (Viterbi, forward, or the planning mode's
+    :func:`~shared.core.inverse.planning_step`).
 
     Attributes:
-        delta: ``(N+2,)`` normalised ``delta_t``, the desire estimate.
-        backpointer: ``(N+2,)`` int, the argmax predecessor of each hidden state.
-        emission: ``(N+2,)`` the normalised emission row ``B'_t``.
+        delta: ``(N+2,)`` the new scores, normalised to sum 1 (the desire estimate).
+        backpointer: ``(N+2,)`` int, the most likely predecessor of each hidden state.
+        emission: ``(N+2,)`` the row the step weighted the hidden states with (``B'_t``, or
+            the planning mode's action likelihoods).
+        log_normaliser: ``log`` of the sum that the step divided by to normalise ``delta``:
+            how well the previous scores predicted this step's row. For the forward
+            algorithm (and the planning mode) it is ``log p(row_t | rows_<t)``, so its sum
+            over a walk is the walk's log-likelihood; for Viterbi, the same of the best path.
     """
 
     delta: FloatArray
     backpointer: npt.NDArray[np.int64]
     emission: FloatArray
+    log_normaliser: float
 
 
-def viterbi_step(delta: FloatArray, transition: FloatArray, emission: FloatArray) -> ViterbiStep:
+def viterbi_step(delta: FloatArray, transition: FloatArray, emission: FloatArray) -> HmmStep:
     """``delta_t(i) = max_j delta_{t-1}(j) T(j, i) B'_t(i)``, normalised to sum 1.
 
     Args:
@@ -132,10 +140,10 @@ def viterbi_step(delta: FloatArray, transition: FloatArray, emission: FloatArray
     total = d.sum()
     if not total > 0.0:
         raise ValueError("Viterbi step lost all probability mass (emission zero everywhere)")
-    return ViterbiStep(delta=d / total, backpointer=back, emission=emission)
+    return HmmStep(d / total, back, emission, math.log(total))
 
 
-def forward_step(delta: FloatArray, transition: FloatArray, emission: FloatArray) -> ViterbiStep:
+def forward_step(delta: FloatArray, transition: FloatArray, emission: FloatArray) -> HmmStep:
     """``alpha_t(i) = sum_j alpha_{t-1}(j) T(j, i) B'_t(i)``, normalised to sum 1 (the forward
     algorithm, ``HmmParams.inference = "forward"``). The backpointer is still the most likely
     predecessor of each state, as in :func:`viterbi_step`.
@@ -150,7 +158,7 @@ def forward_step(delta: FloatArray, transition: FloatArray, emission: FloatArray
     total = a.sum()
     if not total > 0.0:
         raise ValueError("forward step lost all probability mass (emission zero everywhere)")
-    return ViterbiStep(delta=a / total, backpointer=back, emission=emission)
+    return HmmStep(a / total, back, emission, math.log(total))
 
 
 def viterbi_path(backpointers: list[npt.NDArray[np.int64]], last_delta: FloatArray) -> list[int]:

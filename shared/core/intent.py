@@ -1,15 +1,24 @@
-"""Online intention recognition: ``advance(model, track, pose) -> (track, estimates)``."""
+"""Online intention recognition: ``advance(model, track, pose) -> Advance``.
+
+One step API for every caller (the tracker, ``replay``, the evaluation and the tests):
+:func:`advance` feeds one pose and returns an :class:`Advance` (the new track, one
+:class:`Estimate` per recognised action, or the rejection), and :meth:`Advance.outcomes` gives
+each estimate with the worker's track after it, the last one marked resumable. Below it,
+:func:`apply_step` takes one recognised action and :func:`update_belief` / :func:`hold_belief`
+one observation, each returning a named record (:class:`BeliefStep`).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from functools import cached_property
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
-from shared.core.actions import Action, n_actions
+from shared.core.actions import Action
 from shared.core.hmm import (
+    HmmStep,
     emission_row,
     forward_step,
     hidden_state_names,
@@ -18,95 +27,41 @@ from shared.core.hmm import (
     transition_matrix,
     viterbi_step,
 )
-from shared.core.inverse import (
-    action_likelihoods,
-    available_table,
-    log_normalisers,
-    planning_step,
-    reset_distribution,
-    unknown_table,
-)
-from shared.core.layout import N_HEADINGS, Layout
+from shared.core.inverse import planning_step, reset_distribution
+from shared.core.layout import Layout
+from shared.core.lookup import ActionLikelihood, StepLookup
 from shared.core.motion import MotionState, Pose, Rejection, Step, ingest_pose
-from shared.core.observation import Observation, observe_state
+from shared.core.observation import Observation
 from shared.core.params import HmmParams, ModelParams, TrackingParams
 from shared.core.policy import PolicyTables
 
 FloatArray = npt.NDArray[np.float64]
-OBSERVATION_MEMO = 1 << 18
-"""At most this many memoised observations per model (tens of MB)."""
 
 
-class StepLookup:
-    """What one recognised action means on fixed tables, memoised per ``(state, action)``.
+@dataclass(frozen=True, eq=False)
+class BeliefModel:
+    """The desire HMM alone (no layout, no tables): everything a belief update reads.
 
-    Pure functions of the tables (the hot path of online tracking), so each is computed once
-    per model; at most :data:`OBSERVATION_MEMO` entries are kept of each kind. One per
-    :class:`IntentModel`, which creates it.
+    Attributes:
+        n_goals: Number of goals ``N``.
+        hmm: HMM constants.
+        transition: ``(N+2, N+2)`` HMM transition matrix (derived).
+        reset: ``(N+2,)`` reset distribution of the ``"planning"`` mode (derived; also its
+            initial belief).
     """
 
-    def __init__(self, layout: Layout, tables: PolicyTables, hmm: HmmParams) -> None:
-        self._layout, self._tables, self._hmm = layout, tables, hmm
-        self._observations: dict[tuple[int, int], Observation] = {}
-        self._likelihoods: dict[tuple[int, int], tuple[Observation, FloatArray, FloatArray]] = {}
+    n_goals: int
+    hmm: HmmParams = field(default_factory=HmmParams)
+    transition: FloatArray = field(init=False, repr=False)
+    reset: FloatArray = field(init=False, repr=False)
 
-    def observation(self, state: int, action: Action) -> Observation:
-        """:func:`observe_state` of the tables."""
-        key = (state, int(action))
-        memo = self._observations
-        obs = memo.get(key)
-        if obs is None:
-            obs = observe_state(self._tables.q, self._tables.reachable, state, action)
-            if len(memo) < OBSERVATION_MEMO:
-                memo[key] = obs
-        return obs
-
-    @cached_property
-    def _planning(self) -> dict[str, npt.NDArray[np.generic]]:
-        """The planning mode's per-state tables, built on first use."""
-        q, p = self._tables.q, self._hmm
-        avail = available_table(self._layout, n_actions(self._tables.params.connectivity))
-        return {
-            "n_available": avail.sum(axis=1),
-            "unknown": unknown_table(avail, p.course_rationality),
-            "log_z": log_normalisers(q, avail, p.rationality),
-            "log_z_turn": log_normalisers(q, avail, p.turn_rationality),
-        }
-
-    def likelihood(self, state: int, action: Action) -> tuple[Observation, FloatArray, FloatArray]:
-        """:func:`~shared.core.inverse.action_likelihoods` of the tables, with the observation
-        (one look-up per step in the planning mode).
-
-        Returns:
-            ``(observation, likelihood, shown)``: :meth:`observation`, the ``(N+2,)``
-            likelihoods and the same normalised to sum 1.
-
-        Raises:
-            ValueError: when the action cannot be carried out in the state (a move into a
-                rack).
-        """
-        key = (state, int(action))
-        memo = self._likelihoods
-        got = memo.get(key)
-        if got is None:
-            tabs, p, a, tables = self._planning, self._hmm, int(action), self._tables
-            unknown = float(tabs["unknown"][state, a])
-            if not unknown > 0.0:
-                raise ValueError(f"action {action.wire_name} is not available in state {state}")
-            turn = action in (Action.TURN_CW, Action.TURN_CCW)
-            row = action_likelihoods(
-                tables.q[:, state, a],
-                tabs["log_z_turn" if turn else "log_z"][:, state],  # type: ignore[arg-type]
-                tables.reachable[:, state // N_HEADINGS],
-                p.turn_rationality if turn else p.rationality,
-                unknown,
-                int(tabs["n_available"][state]),
-            )
-            obs = observe_state(tables.q, tables.reachable, state, action)
-            got = (obs, row, row / row.sum())
-            if len(memo) < OBSERVATION_MEMO:
-                memo[key] = got
-        return got
+    def __post_init__(self) -> None:
+        t = transition_matrix(self.n_goals, self.hmm)
+        t.setflags(write=False)
+        object.__setattr__(self, "transition", t)
+        r = reset_distribution(self.n_goals, self.hmm)
+        r.setflags(write=False)
+        object.__setattr__(self, "reset", r)
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,9 +73,7 @@ class IntentModel:
         tables: Its policy tables (same goals, same order).
         hmm: HMM constants.
         tracking: Pose-to-action rules.
-        transition: ``(N+2, N+2)`` HMM transition matrix (derived).
-        reset: ``(N+2,)`` reset distribution of the ``"planning"`` mode (derived; also its
-            initial belief).
+        beliefs: The desire HMM of the layout's goals under ``hmm`` (derived).
         lookup: The per-``(state, action)`` results of the tables, memoised (derived: one
             per model, so a model made with ``dataclasses.replace`` starts a memo of its own).
     """
@@ -129,8 +82,7 @@ class IntentModel:
     tables: PolicyTables
     hmm: HmmParams = field(default_factory=HmmParams)
     tracking: TrackingParams = field(default_factory=TrackingParams)
-    transition: FloatArray = field(init=False, repr=False)
-    reset: FloatArray = field(init=False, repr=False)
+    beliefs: BeliefModel = field(init=False, repr=False)
     lookup: StepLookup = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -142,13 +94,18 @@ class IntentModel:
             raise ValueError(
                 f"tables have {self.tables.n_states} states, layout has {self.layout.n_states}"
             )
-        t = transition_matrix(len(self.layout.goals), self.hmm)
-        t.setflags(write=False)
-        object.__setattr__(self, "transition", t)
-        r = reset_distribution(len(self.layout.goals), self.hmm)
-        r.setflags(write=False)
-        object.__setattr__(self, "reset", r)
+        object.__setattr__(self, "beliefs", BeliefModel(len(self.layout.goals), self.hmm))
         object.__setattr__(self, "lookup", StepLookup(self.layout, self.tables, self.hmm))
+
+    @property
+    def transition(self) -> FloatArray:
+        """``(N+2, N+2)`` HMM transition matrix."""
+        return self.beliefs.transition
+
+    @property
+    def reset(self) -> FloatArray:
+        """``(N+2,)`` reset distribution of the ``"planning"`` mode (also its initial belief)."""
+        return self.beliefs.reset
 
     @property
     def params(self) -> ModelParams:
@@ -203,6 +160,27 @@ def new_track(model: IntentModel) -> Track:
 
 
 @dataclass(frozen=True, eq=False)
+class BeliefStep:
+    """One update of a belief (:func:`update_belief`, :func:`hold_belief`).
+
+    Attributes:
+        belief: The belief after the step.
+        phi: Mean-of-recent maximum used by the emission row.
+        emission: ``(N+2,)`` the emission row ``B'`` (under ``"planning"``: the action's
+            likelihoods normalised to sum 1, for display; uniform for a held step).
+        backpointer: ``(N+2,)`` the most likely predecessor of each hidden state.
+        log_normaliser: :attr:`~shared.core.hmm.HmmStep.log_normaliser` of the step (0 for a
+            held step: nothing was weighed).
+    """
+
+    belief: Belief
+    phi: float
+    emission: FloatArray
+    backpointer: npt.NDArray[np.int64]
+    log_normaliser: float
+
+
+@dataclass(frozen=True, eq=False)
 class Estimate:
     """The result of one HMM step.
 
@@ -216,6 +194,9 @@ class Estimate:
         probabilities: ``(N+2,)`` the desire estimate (normalised ``delta``).
         backpointer: ``(N+2,)`` Viterbi backpointers of this step.
         most_likely: Name of the most probable hidden state now.
+        log_normaliser: :attr:`BeliefStep.log_normaliser` of this step: low when the step was
+            unlikely under every goal (a signal for ``irrational``).
+        belief: The belief after this step (``probabilities`` is its ``delta``).
     """
 
     step: int
@@ -227,40 +208,45 @@ class Estimate:
     probabilities: FloatArray
     backpointer: npt.NDArray[np.int64]
     most_likely: str
+    log_normaliser: float
+    belief: Belief
 
 
 def update_belief(
-    model: IntentModel,
+    model: IntentModel | BeliefModel,
     belief: Belief,
     o: FloatArray,
-    likelihood: tuple[FloatArray, FloatArray] | None = None,
-) -> tuple[Belief, float, FloatArray, npt.NDArray[np.int64]]:
+    likelihood: ActionLikelihood | None = None,
+) -> BeliefStep:
     """One HMM step on observation vector ``o`` ``(N,)``.
 
     Args:
-        likelihood: The action's :func:`likelihood_of` (raw and normalised); required
-            under ``inference = "planning"``, which uses them instead of the emission row.
+        model: The model (or its :class:`BeliefModel` alone).
+        likelihood: The action's :func:`likelihood_of`; required under
+            ``inference = "planning"``, which uses it instead of the emission row.
 
     Returns:
-        ``(belief, phi, emission, backpointer)``; under ``"planning"`` the emission is the
-        likelihood row normalised to sum 1 (for display).
+        The step; under ``"planning"`` its emission is the likelihood row normalised to sum 1
+        (for display).
     """
     recent = (*belief.recent, o)[-model.hmm.window :]
     phi_value = phi(recent)
+    hs: HmmStep
     if model.hmm.inference == "planning":
         if likelihood is None:
             raise ValueError("the planning mode needs the action's likelihoods")
-        lik, shown = likelihood
-        post, back = planning_step(belief.delta, lik, model.hmm.goal_hazard, model.reset)
-        return Belief(delta=post, recent=recent, step=belief.step + 1), phi_value, shown, back
-    emission = emission_row(o, phi_value, model.hmm)
-    step = forward_step if model.hmm.inference == "forward" else viterbi_step
-    vs = step(belief.delta, model.transition, emission)
-    return (
-        Belief(delta=vs.delta, recent=recent, step=belief.step + 1),
+        hs = planning_step(belief.delta, likelihood.likelihood, model.hmm.goal_hazard, model.reset)
+        emission = likelihood.shown
+    else:
+        emission = emission_row(o, phi_value, model.hmm)
+        step = forward_step if model.hmm.inference == "forward" else viterbi_step
+        hs = step(belief.delta, model.transition, emission)
+    return BeliefStep(
+        Belief(delta=hs.delta, recent=recent, step=belief.step + 1),
         phi_value,
         emission,
-        vs.backpointer,
+        hs.backpointer,
+        hs.log_normaliser,
     )
 
 
@@ -270,80 +256,120 @@ def observation_of(model: IntentModel, state: int, action: Action) -> Observatio
     return model.lookup.observation(state, action)
 
 
-def likelihood_of(
-    model: IntentModel, state: int, action: Action
-) -> tuple[Observation, FloatArray, FloatArray]:
+def likelihood_of(model: IntentModel, state: int, action: Action) -> ActionLikelihood:
     """:func:`~shared.core.inverse.action_likelihoods` of the model's tables, memoised per
     ``(state, action)`` with the observation (:meth:`StepLookup.likelihood`)."""
     return model.lookup.likelihood(state, action)
 
 
-def hold_belief(
-    model: IntentModel, belief: Belief, o: FloatArray
-) -> tuple[Belief, float, FloatArray, npt.NDArray[np.int64]]:
+def hold_belief(model: IntentModel | BeliefModel, belief: Belief, o: FloatArray) -> BeliefStep:
     """A step that is not evidence (``HmmParams.stay_holds_belief``): the same ``delta`` and
-    ``phi`` window, the step counted; the emission row is uniform and every state is its own
-    predecessor.
+    ``phi`` window, the step counted; the emission row is uniform, every state is its own
+    predecessor and the log-normaliser is 0.
 
     Returns:
-        ``(belief, phi, emission, backpointer)`` like :func:`update_belief`; ``phi`` is that of
-        the window with ``o`` appended (for display only; the window is not changed).
+        The step like :func:`update_belief`; its ``phi`` is that of the window with ``o``
+        appended (for display only; the window is not changed).
     """
     n = belief.delta.shape[0]
     phi_value = phi((*belief.recent, o)[-model.hmm.window :])
-    return (
+    return BeliefStep(
         Belief(delta=belief.delta.copy(), recent=belief.recent, step=belief.step + 1),
         phi_value,
         np.full(n, 1.0 / n),
         np.arange(n, dtype=np.int64),
+        0.0,
     )
 
 
-def apply_step(model: IntentModel, belief: Belief, motion_step: Step) -> tuple[Belief, Estimate]:
+def is_held_step(hmm: HmmParams, action: Action) -> bool:
+    """Whether ``action`` is a step that is not evidence (a ``stay`` under
+    ``HmmParams.stay_holds_belief``): :func:`apply_step` then uses :func:`hold_belief`."""
+    return hmm.stay_holds_belief and action is Action.STAY
+
+
+def apply_step(model: IntentModel, belief: Belief, motion_step: Step) -> Estimate:
     """Observe one recognised action and update the belief (a ``stay`` leaves it unchanged
-    when ``model.hmm.stay_holds_belief`` is set)."""
+    when ``model.hmm.stay_holds_belief`` is set); the new belief is the estimate's
+    ``belief``."""
     state = model.layout.state_of(*motion_step.cell, motion_step.heading)
-    lik: tuple[FloatArray, FloatArray] | None = None
+    lik: ActionLikelihood | None = None
     if model.hmm.inference == "planning":
-        obs, *rows = likelihood_of(model, state, motion_step.action)
-        lik = (rows[0], rows[1])
+        lik = likelihood_of(model, state, motion_step.action)
+        obs = lik.observation
     else:
         obs = observation_of(model, state, motion_step.action)
-    if model.hmm.stay_holds_belief and motion_step.action is Action.STAY:
-        new_belief, phi_value, emission, back = hold_belief(model, belief, obs.o)
+    if is_held_step(model.hmm, motion_step.action):
+        bs = hold_belief(model, belief, obs.o)
     else:
-        new_belief, phi_value, emission, back = update_belief(model, belief, obs.o, lik)
-    names = model.state_names
-    return new_belief, Estimate(
-        step=new_belief.step,
+        bs = update_belief(model, belief, obs.o, lik)
+    delta = bs.belief.delta
+    return Estimate(
+        step=bs.belief.step,
         motion=motion_step,
         observation=obs.o,
         consistent=obs.consistent,
-        phi=phi_value,
-        emission=emission,
-        probabilities=new_belief.delta,
-        backpointer=back,
-        most_likely=names[int(np.argmax(new_belief.delta))],
+        phi=bs.phi,
+        emission=bs.emission,
+        probabilities=delta,
+        backpointer=bs.backpointer,
+        most_likely=model.state_names[int(np.argmax(delta))],
+        log_normaliser=bs.log_normaliser,
+        belief=bs.belief,
     )
 
 
-def advance(
-    model: IntentModel, track: Track, pose: Pose
-) -> tuple[Track, list[Estimate], Rejection | None]:
-    """Feed one pose sample of a worker.
+@dataclass(frozen=True, eq=False)
+class StepOutcome:
+    """One estimate of a pose with the worker's track after it (:meth:`Advance.outcomes`).
 
-    Returns:
-        ``(track, estimates, rejection)``: one estimate per recognised action, in order. On
-        rejection the track is returned unchanged.
+    Attributes:
+        estimate: The estimate.
+        track: The track after this step: the pose's motion state, the step's belief.
+        resumable: Whether ``track`` is the state after the whole pose (the pose's last
+            step): resuming from it and feeding the later poses continues the walk exactly.
     """
+
+    estimate: Estimate
+    track: Track
+    resumable: bool
+
+
+class Advance(NamedTuple):
+    """What one pose sample did to a worker (:func:`advance`); unpacks as
+    ``(track, estimates, rejection)``.
+
+    Attributes:
+        track: The track after the pose (the given one, unchanged, on rejection).
+        estimates: One estimate per recognised action, in order (none on rejection).
+        rejection: Why the pose was rejected, or ``None``.
+    """
+
+    track: Track
+    estimates: list[Estimate]
+    rejection: Rejection | None
+
+    def outcomes(self) -> list[StepOutcome]:
+        """Each estimate with the track after it, the last one resumable."""
+        motion, last = self.track.motion, len(self.estimates) - 1
+        return [
+            StepOutcome(e, Track(motion=motion, belief=e.belief), i == last)
+            for i, e in enumerate(self.estimates)
+        ]
+
+
+def advance(model: IntentModel, track: Track, pose: Pose) -> Advance:
+    """Feed one pose sample of a worker: its recognised actions, each through
+    :func:`apply_step`."""
     motion, steps, rejection = ingest_pose(
         model.layout, model.tracking, track.motion, pose, model.connectivity
     )
     if rejection is not None:
-        return track, [], rejection
+        return Advance(track, [], rejection)
     belief = track.belief
     estimates: list[Estimate] = []
     for s in steps:
-        belief, est = apply_step(model, belief, s)
+        est = apply_step(model, belief, s)
+        belief = est.belief
         estimates.append(est)
-    return replace(track, motion=motion, belief=belief), estimates, None
+    return Advance(Track(motion=motion, belief=belief), estimates, None)

@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from shared.core.actions import Action, move_deltas
+from shared.core.hmm import HmmStep
 from shared.core.layout import Layout
 from shared.core.params import HmmParams
 
@@ -130,7 +131,7 @@ _INDEX = np.arange(1 << 12, dtype=np.int64)
 
 def planning_step(
     belief: FloatArray, likelihood: FloatArray, hazard: float, reset: FloatArray
-) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+) -> HmmStep:
     """One filtering step of the changing-goals model.
 
     Args:
@@ -140,8 +141,10 @@ def planning_step(
         reset: ``(N+2,)`` the reset distribution ``π``.
 
     Returns:
-        ``(posterior, backpointer)``: ``b_t`` summing to 1, and for each state the most likely
-        predecessor under ``T = (1 − h) I + h 1 π^T`` (itself, or the previous arg-max).
+        The step: ``delta`` is ``b_t`` summing to 1, ``backpointer`` for each state the most
+        likely predecessor under ``T = (1 − h) I + h 1 π^T`` (itself, or the previous
+        arg-max), ``emission`` the ``likelihood`` and ``log_normaliser``
+        ``log p(a_t | a_<t)``.
     """
     moved = hazard * reset
     post = belief * (1.0 - hazard)
@@ -155,4 +158,4 @@ def planning_step(
     back = np.where(
         belief * (1.0 - hazard + moved) < belief[j] * moved, j, _INDEX[: belief.shape[0]]
     )
-    return post, back
+    return HmmStep(post, back, likelihood, math.log(total))

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from shared.core.actions import Action, move_delta_map, move_deltas
 from shared.core.layout import N_HEADINGS, Layout
@@ -290,9 +291,24 @@ def _stay_steps(p: TrackingParams, st: MotionState, t_s: float) -> tuple[list[St
     return steps, since
 
 
+class Ingested(NamedTuple):
+    """What one pose sample did to a motion state (:func:`ingest_pose`); unpacks as
+    ``(state, steps, rejection)``.
+
+    Attributes:
+        state: The motion state after the pose.
+        steps: The actions the pose revealed, in order.
+        rejection: Why the pose was rejected, or ``None``.
+    """
+
+    state: MotionState
+    steps: list[Step]
+    rejection: Rejection | None
+
+
 def ingest_pose(
     layout: Layout, p: TrackingParams, st: MotionState, pose: Pose, connectivity: int
-) -> tuple[MotionState, list[Step], Rejection | None]:
+) -> Ingested:
     """Advance a worker's motion state by one pose sample.
 
     Args:
@@ -300,12 +316,12 @@ def ingest_pose(
             ``ModelParams.connectivity``, 4 (the paper) or 8 (also diagonal moves).
 
     Returns:
-        ``(state, steps, rejection)``. On rejection the returned state is ``st`` unchanged and
-        ``steps`` is empty.
+        The new state and the recognised actions; on rejection the state is ``st`` unchanged
+        and there are no steps.
     """
     bad = _check_pose(layout, p, st, pose)
     if bad is not None:
-        return st, [], bad
+        return Ingested(st, [], bad)
     heading = pose.heading_rad
     ref_x, ref_y = st.ref_x_m, st.ref_y_m
     if st.last_t_s is None:
@@ -326,19 +342,19 @@ def ingest_pose(
             else _hysteresis_cell(layout, p, st.cell, pose)
         )
         k0 = None if heading is None else nearest_heading(heading)
-        return MotionState(cell, k0, t, t, x, y, ref_x, ref_y), [], None
+        return Ingested(MotionState(cell, k0, t, t, x, y, ref_x, ref_y), [], None)
     cell = _hysteresis_cell(layout, p, st.cell, pose)
     k = st.heading if heading is None else _hysteresis_heading(p, st.heading, heading)
     if (cell, k) == (st.cell, st.heading):
         steps, since = _stay_steps(p, st, t)
-        return MotionState(st.cell, st.heading, since, t, x, y, ref_x, ref_y), steps, None
+        return Ingested(MotionState(st.cell, st.heading, since, t, x, y, ref_x, ref_y), steps, None)
     assert st.last_t_s is not None
     dt = t - st.last_t_s
     reach_m = p.max_speed_mps * dt + layout.cell_size_m
     max_len = 2 * math.ceil(reach_m / layout.cell_size_m) + 2
     steps_or_none = _steps_for_change(layout, st, cell, k, t, max_len, connectivity)
     if steps_or_none is None:
-        return (
+        return Ingested(
             st,
             [],
             Rejection(
@@ -348,4 +364,4 @@ def ingest_pose(
                 "through free cells",
             ),
         )
-    return MotionState(cell, k, t, t, x, y, ref_x, ref_y), steps_or_none, None
+    return Ingested(MotionState(cell, k, t, t, x, y, ref_x, ref_y), steps_or_none, None)

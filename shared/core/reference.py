@@ -46,11 +46,6 @@ def can_move(layout: Layout, c: Cell, d: Cell) -> bool:
     return d[0] == 0 or d[1] == 0 or (layout.is_free(n[0], c[1]) and layout.is_free(c[0], n[1]))
 
 
-def step_length(d: Cell) -> float:
-    """Length of a move in cells: 1, or ``sqrt 2`` on a diagonal."""
-    return math.sqrt(2.0) if d[0] and d[1] else 1.0
-
-
 def slip(eps: float, connectivity: int = 4) -> dict[str, dict[str, float]]:
     """The paper's eq. (4) as a nested mapping ``T[intended][realised]``; with connectivity 8 a
     diagonal move slips to each of its two 4-connected parts."""

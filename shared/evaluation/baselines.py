@@ -7,17 +7,19 @@
   Its top-1 ranking does not depend on ``beta``.
 * **Forward filtering**: the engine's HMM (same observations, same ``phi``, same emission rows,
   same transitions, same start) with the normalised forward algorithm
-  ``alpha_t ∝ (alpha_{t-1} T) * B'_t`` instead of the Viterbi maximum.
+  ``alpha_t ∝ (alpha_{t-1} T) * B'_t`` instead of the Viterbi maximum: the core's own belief
+  update (:func:`shared.core.intent.update_belief`) under ``inference = "forward"``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 import numpy.typing as npt
 
-from shared.core.hmm import emission_row, initial_delta, phi, transition_matrix
+from shared.core.intent import BeliefModel, hold_belief, initial_belief, update_belief
 from shared.core.layout import Layout
 from shared.core.params import HmmParams
 from shared.core.planning import distance_fields
@@ -72,26 +74,16 @@ def forward_filter(
     Returns:
         ``(T, N+2)`` filtered probabilities ``alpha_t``, each row summing to 1.
     """
-    p = hmm or HmmParams()
     obs = np.asarray(observations, dtype=np.float64)
     n_steps, n_goals = obs.shape
-    t = transition_matrix(n_goals, p)
-    alpha = initial_delta(n_goals)
+    model = BeliefModel(n_goals, replace(hmm or HmmParams(), inference="forward"))
+    belief = initial_belief(n_goals)
     out = np.zeros((n_steps, n_goals + 2))
-    used: list[int] = []
-    for i in range(n_steps):
-        if holds is not None and holds[i]:
-            out[i] = alpha
-            continue
-        used.append(i)
-        recent = obs[used[-p.window :]]
-        b = emission_row(obs[i], phi(recent), p)
-        a = (alpha @ t) * b
-        total = a.sum()
-        if not total > 0.0:
-            raise ValueError(f"forward step {i + 1} lost all probability mass")
-        alpha = a / total
-        out[i] = alpha
+    for i, o in enumerate(obs):
+        held = holds is not None and holds[i]
+        step = hold_belief(model, belief, o) if held else update_belief(model, belief, o)
+        belief = step.belief
+        out[i] = belief.delta
     return out
 
 

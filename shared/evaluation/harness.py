@@ -19,8 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from shared.core.actions import Action
-from shared.core.intent import IntentModel, advance, new_track
+from shared.core.intent import IntentModel, advance, is_held_step, new_track
 from shared.core.layout import Layout
 from shared.core.motion import Pose
 from shared.core.params import HmmParams, ModelParams, TrackingParams
@@ -254,18 +253,19 @@ def run_walk(
     index = layout.cell_index
     start = -1
     for pose in walk.poses:
-        track, estimates, rejection = advance(model, track, pose)
-        if rejection is not None:
-            rejections[rejection.code] += 1
+        result = advance(model, track, pose)
+        if result.rejection is not None:
+            rejections[result.rejection.code] += 1
             continue
-        for est in estimates:
+        track = result.track
+        for est in result.estimates:
             if start < 0:
                 start = int(index[est.motion.cell[1], est.motion.cell[0]])
             viterbi.append(est.probabilities)
             obs.append(est.observation)
             cells.append(int(index[est.motion.next_cell[1], est.motion.next_cell[0]]))
             detected.append(est.motion.detected_t_s)
-            holds.append(model.hmm.stay_holds_belief and est.motion.action is Action.STAY)
+            holds.append(is_held_step(model.hmm, est.motion.action))
     empty = np.zeros((0, n + 2))
     v = np.array(viterbi) if viterbi else empty
     f = forward_filter(np.array(obs), model.hmm, holds) if obs else empty

@@ -168,6 +168,13 @@ def test_forward_step_sums_over_predecessors() -> None:
         [sum(delta[j] * PAPER_T[j, i] for j in range(5)) * emission[i] for i in range(5)]
     )
     assert np.allclose(got.delta, raw / raw.sum())
+    assert got.log_normaliser == pytest.approx(np.log(raw.sum()))
+    best = np.array(
+        [max(delta[j] * PAPER_T[j, i] for j in range(5)) * emission[i] for i in range(5)]
+    )
+    assert viterbi_step(delta, PAPER_T, emission).log_normaliser == pytest.approx(
+        np.log(best.sum())
+    )
     assert got.backpointer.tolist() == viterbi_step(delta, PAPER_T, emission).backpointer.tolist()
     # unlike Viterbi, unknown collects mass from every goal at once
     assert got.delta[3] > viterbi_step(delta, PAPER_T, emission).delta[3]

@@ -1,7 +1,9 @@
+import math
+
 import numpy as np
 import pytest
 
-from shared.core.intent import IntentModel, advance, new_track
+from shared.core.intent import Estimate, IntentModel, advance, likelihood_of, new_track
 from shared.core.motion import Pose
 from shared.core.params import HmmParams, ModelParams
 from shared.core.policy import build_policy
@@ -117,7 +119,7 @@ def test_forward_inference_equals_the_forward_filter_baseline(model: IntentModel
         vit += v
     assert len(ests) >= 4
     want = forward_filter(np.array([e.observation for e in ests]), HmmParams())
-    assert np.allclose(np.array([e.probabilities for e in ests]), want, rtol=0, atol=1e-12)
+    assert np.array_equal(np.array([e.probabilities for e in ests]), want)  # the same update
     # same observations, different inference: the probabilities differ somewhere
     assert [e.observation.tolist() for e in ests] == [v.observation.tolist() for v in vit]
     assert not np.allclose([e.probabilities for e in ests], [v.probabilities for v in vit])
@@ -153,3 +155,74 @@ def test_the_model_carries_the_parameters_of_its_tables() -> None:
     assert model.params == c8 and model.connectivity == 8
     with pytest.raises(ValueError, match="needs 7 actions"):
         replace(tables, params=ModelParams())
+
+
+def test_outcomes_pair_each_estimate_with_its_track_and_mark_the_last(model: IntentModel) -> None:
+    result = advance(model, advance(model, new_track(model), WALK[0]).track, WALK[1])
+    assert result.rejection is None and len(result.estimates) == 2
+    outcomes = result.outcomes()
+    assert [o.estimate for o in outcomes] == result.estimates
+    assert [o.resumable for o in outcomes] == [False, True]
+    for o in outcomes:
+        assert o.track.motion == result.track.motion  # the state after the whole pose
+        assert o.track.belief is o.estimate.belief
+        assert np.array_equal(o.track.belief.delta, o.estimate.probabilities)
+    assert [o.track.belief.step for o in outcomes] == [1, 2]
+    assert outcomes[-1].track.belief is result.track.belief
+    rejected = advance(model, result.track, Pose(1.5, 1.5, 1.5, 0.0))  # cell (1, 1): a rack
+    assert rejected.rejection is not None and rejected.rejection.code == "in_rack"
+    assert rejected.track is result.track and rejected.estimates == []
+    assert rejected.outcomes() == []
+
+
+WALK = [
+    Pose(0.0, 0.5, 2.5, 0.0),
+    Pose(1.0, 2.5, 2.5, 0.0),
+    Pose(2.0, 3.5, 2.5, 0.0),
+    Pose(3.0, 3.5, 1.5, None),
+    Pose(4.0, 3.5, 0.5, None),
+    Pose(6.0, 3.5, 0.5, None),
+]
+
+
+def _unnormalised_log_mass(model: IntentModel, ests: list[Estimate]) -> float:
+    """``log`` of the total mass of the unnormalised recursion over the same rows (for the
+    forward and planning modes: the log-likelihood of the walk)."""
+    alpha = new_track(model).belief.delta.copy()
+    log_scale = 0.0
+    h = model.hmm.goal_hazard
+    for e in ests:
+        if model.hmm.inference == "planning":
+            state = model.layout.state_of(*e.motion.cell, e.motion.heading)
+            lik = likelihood_of(model, state, e.motion.action).likelihood
+            alpha = (alpha * (1 - h) + h * model.reset * alpha.sum()) * lik
+        else:
+            alpha = (alpha @ model.transition) * e.emission
+        scale = alpha.sum()  # rescaled to stay finite; the scale is kept in log_scale
+        log_scale += math.log(scale)
+        alpha = alpha / scale
+    return log_scale
+
+
+@pytest.mark.parametrize("inference", ["forward", "planning"])
+def test_log_normalisers_add_up_to_the_log_likelihood(model: IntentModel, inference: str) -> None:
+    m = IntentModel(LAY, model.tables, HmmParams(inference=inference))
+    track, ests = new_track(m), []
+    for pose in WALK:
+        track, e, _ = advance(m, track, pose)
+        ests += e
+    assert len(ests) >= 4
+    assert all(e.log_normaliser < 0.0 for e in ests)  # each row is spread over the states
+    total = sum(e.log_normaliser for e in ests)
+    assert total == pytest.approx(_unnormalised_log_mass(m, ests), rel=1e-12)
+
+
+def test_a_held_step_weighs_nothing(model: IntentModel) -> None:
+    held = IntentModel(model.layout, model.tables, HmmParams(stay_holds_belief=True))
+    track, ests = new_track(held), []
+    for pose in _pause_walk():
+        track, e, _ = advance(held, track, pose)
+        ests += e
+    stays = [e for e in ests if e.motion.action.wire_name == "stay"]
+    assert len(stays) == 3 and all(e.log_normaliser == 0.0 for e in stays)
+    assert all(e.log_normaliser < 0.0 for e in ests if e not in stays)

@@ -74,7 +74,8 @@ def test_planning_matches_reference(case: tuple[Layout, HmmParams, list[Step], i
     belief = new_track(model).belief
     got = []
     for s in steps:
-        belief, est = apply_step(model, belief, s)
+        est = apply_step(model, belief, s)
+        belief = est.belief
         assert est.probabilities.sum() == pytest.approx(1.0)
         assert np.all(est.probabilities >= 0)
         got.append(est.probabilities)
@@ -104,7 +105,7 @@ def test_thousands_of_steps_stay_finite_and_normalised(
         x, y, k = LAY.state_tuple(s)
         if a < 4 and not LAY.is_free(x + (0, 0, -1, 1)[a], y + (1, -1, 0, 0)[a]):
             a = 6
-        belief, _ = apply_step(model, belief, Step(0.0, 0.0, (x, y), k, (x, y), k, Action(a)))
+        belief = apply_step(model, belief, Step(0.0, 0.0, (x, y), k, (x, y), k, Action(a))).belief
     assert np.all(np.isfinite(belief.delta)) and np.all(belief.delta > 0)
     assert belief.delta.sum() == pytest.approx(1.0)
     # every state keeps at least its hazard share of prior mass times a positive likelihood
@@ -154,8 +155,8 @@ def test_backpointer_is_the_best_predecessor() -> None:
     h = 0.3
     t = (1 - h) * np.eye(5) + h * reset[None, :]
     belief = np.array([0.7, 0.1, 0.05, 0.1, 0.05])
-    _, back = planning_step(belief, np.ones(5), h, reset)
-    assert back.tolist() == np.argmax(belief[:, None] * t, axis=0).tolist()
+    step = planning_step(belief, np.ones(5), h, reset)
+    assert step.backpointer.tolist() == np.argmax(belief[:, None] * t, axis=0).tolist()
 
 
 def test_a_walk_to_a_goal_names_it_and_starts_from_the_reset_distribution() -> None:

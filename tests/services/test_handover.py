@@ -32,14 +32,12 @@ def published(
     track, last seq."""
     track, out = track or new_track(model), []
     for pose in poses:
-        track, ests, rejection = advance(model, track, pose)
-        assert rejection is None
-        for i, est in enumerate(ests):
+        result = advance(model, track, pose)
+        assert result.rejection is None
+        track = result.track
+        for step in result.outcomes():
             seq += 1
-            msg = intent_estimate(
-                model, est, track, worker_id="w", layout_id="L", seq=seq,
-                resumable=i == len(ests) - 1,
-            )  # fmt: skip
+            msg = intent_estimate(model, step, worker_id="w", layout_id="L", seq=seq)
             out.append(encode(msg))
     return out, track, seq
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from shared.core.intent import IntentModel, Track, advance, new_track
+from shared.core.intent import Belief, IntentModel, StepOutcome, Track, advance, new_track
 from shared.core.motion import Pose
 from shared.core.params import ModelParams
 from shared.core.policy import build_policy
@@ -18,6 +18,7 @@ from shared.wire import (
     PoseSample,
     Rejection,
     ServiceStats,
+    TrackState,
     WireError,
     WorkerExpired,
     decode,
@@ -135,22 +136,25 @@ def test_models_are_frozen() -> None:
         PoseSample(t_s=math.nan, x_m=0.0, y_m=0.0)
 
 
-def estimates_of(model: IntentModel, poses: list[Pose], track: Track) -> tuple[list, Track]:  # type: ignore[type-arg]
+def estimates_of(
+    model: IntentModel, poses: list[Pose], track: Track
+) -> tuple[list[StepOutcome], Track]:
     out = []
     for pose in poses:
-        track, ests, rej = advance(model, track, pose)
-        assert rej is None
-        out += [(e, track) for e in ests]
+        result = advance(model, track, pose)
+        assert result.rejection is None
+        out += result.outcomes()
+        track = result.track
     return out, track
 
 
 def test_intent_carries_every_replay_field(model: IntentModel) -> None:
-    pairs, _ = estimates_of(model, WALK, new_track(model))
-    assert len(pairs) >= 3
-    for seq, (est, track) in enumerate(pairs, start=1):
-        msg = intent_estimate(model, est, track, worker_id="w1", layout_id="test", seq=seq)
+    steps, _ = estimates_of(model, WALK, new_track(model))
+    assert len(steps) >= 3
+    for seq, step in enumerate(steps, start=1):
+        msg = intent_estimate(model, step, worker_id="w1", layout_id="test", seq=seq)
         wire = json.loads(encode(msg))
-        record = json.loads(json.dumps(estimate_record(model, est)))
+        record = json.loads(json.dumps(estimate_record(model, step.estimate)))
         assert {k: wire[k] for k in record} == record  # equal field for field, floats exactly
         assert (wire["worker_id"], wire["layout_id"], wire["seq"]) == ("w1", "test", seq)
         assert wire["schema_version"] == 1
@@ -174,8 +178,8 @@ def test_track_state_resumes_exactly(model: IntentModel) -> None:
     original, _ = estimates_of(model, MORE, track)
     resumed, _ = estimates_of(model, MORE, back)
     assert len(original) == len(resumed) > 0
-    for (a, _), (b, _) in zip(original, resumed, strict=True):
-        assert estimate_record(model, a) == estimate_record(model, b)
+    for a, b in zip(original, resumed, strict=True):
+        assert estimate_record(model, a.estimate) == estimate_record(model, b.estimate)
 
 
 def test_track_state_is_checked(model: IntentModel) -> None:
@@ -214,14 +218,24 @@ def test_every_wire_example_is_a_valid_message() -> None:
 
 
 def test_the_wire_motion_state_is_the_core_motion_state() -> None:
-    """``MotionStateWire`` is made from ``MotionState``: same fields, same defaults."""
-    from dataclasses import fields
-
+    """The wire's motion state is ``MotionState`` itself, validated like a wire model (unknown
+    fields ignored, non-finite numbers refused) and decoded to the core record."""
     from shared.core.motion import MotionState
-    from shared.wire import MotionStateWire
 
-    core = {f.name: f.default for f in fields(MotionState)}
-    assert {n: f.default for n, f in MotionStateWire.model_fields.items()} == core
+    motion = MotionState((6, 5), 0, 3.0, 3.0, 6.5, 5.5, 6.5, 5.5)
+    wire = json.loads(encode(track_state(Track(motion, Belief(np.array([0.5, 0.25, 0.25]))))))
+    assert wire["motion"] == {
+        "cell": [6, 5], "heading": 0, "since_t_s": 3.0, "last_t_s": 3.0, "last_x_m": 6.5,
+        "last_y_m": 5.5, "ref_x_m": 6.5, "ref_y_m": 5.5,
+    }  # fmt: skip
+    wire["motion"]["newer_field"] = 1
+    state = decode(TrackState, json.dumps(wire).encode())
+    assert type(state.motion) is MotionState and state.motion == motion
+    assert track_from_state(state, 1).motion == motion
+    wire["motion"]["last_x_m"] = math.inf  # written as Infinity, which JSON readers accept
+    with pytest.raises(WireError) as bad:
+        decode(TrackState, json.dumps(wire).encode())
+    assert bad.value.code == "invalid_value"
 
 
 def test_every_payload_carries_a_schema_version() -> None:

@@ -1,0 +1,109 @@
+"""What one recognised action means on fixed policy tables, memoised per ``(state, action)``
+(:class:`StepLookup`, one per :class:`~shared.core.intent.IntentModel`)."""
+
+from __future__ import annotations
+
+from functools import cached_property
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from shared.core.actions import Action, n_actions
+from shared.core.inverse import (
+    action_likelihoods,
+    available_table,
+    log_normalisers,
+    unknown_table,
+)
+from shared.core.layout import N_HEADINGS, Layout
+from shared.core.observation import Observation, observe_state
+from shared.core.params import HmmParams
+from shared.core.policy import PolicyTables
+
+FloatArray = npt.NDArray[np.float64]
+OBSERVATION_MEMO = 1 << 18
+"""At most this many memoised observations per model (tens of MB)."""
+
+
+class ActionLikelihood(NamedTuple):
+    """What one action says under the planning mode (:meth:`StepLookup.likelihood`).
+
+    Attributes:
+        observation: The action's :class:`~shared.core.observation.Observation`.
+        likelihood: ``(N+2,)`` ``P(a | s, hidden state)``
+            (:func:`~shared.core.inverse.action_likelihoods`).
+        shown: ``likelihood`` normalised to sum 1 (the emission row shown for the step).
+    """
+
+    observation: Observation
+    likelihood: FloatArray
+    shown: FloatArray
+
+
+class StepLookup:
+    """What one recognised action means on fixed tables, memoised per ``(state, action)``.
+
+    Pure functions of the tables (the hot path of online tracking), so each is computed once
+    per model; at most :data:`OBSERVATION_MEMO` entries are kept of each kind. One per
+    :class:`IntentModel`, which creates it.
+    """
+
+    def __init__(self, layout: Layout, tables: PolicyTables, hmm: HmmParams) -> None:
+        self._layout, self._tables, self._hmm = layout, tables, hmm
+        self._observations: dict[tuple[int, int], Observation] = {}
+        self._likelihoods: dict[tuple[int, int], ActionLikelihood] = {}
+
+    def observation(self, state: int, action: Action) -> Observation:
+        """:func:`observe_state` of the tables."""
+        key = (state, int(action))
+        memo = self._observations
+        obs = memo.get(key)
+        if obs is None:
+            obs = observe_state(self._tables.q, self._tables.reachable, state, action)
+            if len(memo) < OBSERVATION_MEMO:
+                memo[key] = obs
+        return obs
+
+    @cached_property
+    def _planning(self) -> dict[str, npt.NDArray[np.generic]]:
+        """The planning mode's per-state tables, built on first use."""
+        q, p = self._tables.q, self._hmm
+        avail = available_table(self._layout, n_actions(self._tables.params.connectivity))
+        return {
+            "n_available": avail.sum(axis=1),
+            "unknown": unknown_table(avail, p.course_rationality),
+            "log_z": log_normalisers(q, avail, p.rationality),
+            "log_z_turn": log_normalisers(q, avail, p.turn_rationality),
+        }
+
+    def likelihood(self, state: int, action: Action) -> ActionLikelihood:
+        """:func:`~shared.core.inverse.action_likelihoods` of the tables, with the observation
+        (one look-up per step in the planning mode).
+
+        Raises:
+            ValueError: when the action cannot be carried out in the state (a move into a
+                rack).
+        """
+        key = (state, int(action))
+        memo = self._likelihoods
+        got = memo.get(key)
+        if got is None:
+            tabs, p, a, tables = self._planning, self._hmm, int(action), self._tables
+            unknown = float(tabs["unknown"][state, a])
+            if not unknown > 0.0:
+                raise ValueError(f"action {action.wire_name} is not available in state {state}")
+            turn = action in (Action.TURN_CW, Action.TURN_CCW)
+            row = action_likelihoods(
+                tables.q[:, state, a],
+                tabs["log_z_turn" if turn else "log_z"][:, state],  # type: ignore[arg-type]
+                tables.reachable[:, state // N_HEADINGS],
+                p.turn_rationality if turn else p.rationality,
+                unknown,
+                int(tabs["n_available"][state]),
+            )
+            obs = observe_state(tables.q, tables.reachable, state, action)
+            got = ActionLikelihood(obs, row, row / row.sum())
+            if len(memo) < OBSERVATION_MEMO:
+                memo[key] = got
+        return got

@@ -69,6 +69,7 @@ REJECTION_CODES = (
     "invalid_value",
     "unknown_layout",
     "not_a_request",
+    "storage_failed",
 )
 """Codes of the requests the policy cache refuses (``Rejection.code`` on ``rejected``)."""
 ERROR_CODES = ("building", "failed", "unknown_layout", "bad_key")
@@ -187,7 +188,22 @@ class PolicyCacheService:
                     PolicyStatus(layout_id=layout_id, state="failed", message=str(exc))
                 )
             return
-        self.register(reg)
+        try:
+            self.register(reg)
+        except OSError as exc:  # a full or read-only cache directory: nothing was changed
+            self._refuse_storage(key, layout_id, "save the layout", exc, reg.key)
+
+    def _refuse_storage(
+        self, key: str, layout_id: str, what: str, exc: OSError, policy_key: str | None = None
+    ) -> None:
+        """Answer a request the cache directory could not take (``storage_failed``), and say
+        so in the layout's status unless an earlier document of it stays registered."""
+        message = f"cannot {what} in {self.settings.cache_dir}: {exc.strerror or exc}"
+        self._reject(key, "storage_failed", message)
+        if self.registry.get(layout_id) is None:
+            self.publish_status(
+                PolicyStatus(layout_id=layout_id, state="failed", key=policy_key, message=message)
+            )
 
     def _on_activation(self, key: str, payload: bytes) -> None:
         try:
@@ -207,7 +223,10 @@ class PolicyCacheService:
         if self.registry.get(wanted.layout_id) is None:
             self._reject(key, "unknown_layout", f"layout {wanted.layout_id!r} is not registered")
             return
-        self.activate(wanted.layout_id)
+        try:
+            self.activate(wanted.layout_id)
+        except OSError as exc:  # the active layout is unchanged
+            self._refuse_storage(key, wanted.layout_id, "save the active layout", exc)
 
     def _reject(self, key: str, code: str, message: str) -> None:
         """Count, log and answer a refused request with a ``Rejection`` on ``rejected``."""

@@ -119,8 +119,10 @@ class Registry:
         with self._lock:
             if layout_id not in self._layouts:
                 raise KeyError(layout_id)
-            self.active = layout_id
+        # saved first: a directory that cannot take it leaves the active layout as it was
         _write_atomic(self.folder / f"{ACTIVE}.json", encode(ActiveLayout(layout_id=layout_id)))
+        with self._lock:
+            self.active = layout_id
 
     def get(self, layout_id: str) -> Registered | None:
         """The registered layout, or ``None``."""

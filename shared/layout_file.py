@@ -207,6 +207,8 @@ def parse_layout_json(text: str, source: str = "<layout>") -> LoadedLayout:
         raw: Any = json.loads(text)
     except json.JSONDecodeError as exc:
         raise LayoutFileError(f"{source}: not valid JSON: {exc}") from None
+    except RecursionError:
+        raise LayoutFileError(f"{source}: not valid JSON: nested too deeply") from None
     try:
         doc = LayoutDoc.model_validate(raw)
     except ValidationError as exc:

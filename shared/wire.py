@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from typing import Any, Literal, TypeVar
 
 import numpy as np
@@ -319,6 +320,8 @@ def decode(model: type[M], payload: bytes | str) -> M:
         raw: Any = json.loads(payload)
     except (ValueError, UnicodeDecodeError) as exc:
         raise WireError("malformed_json", f"payload is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise WireError("malformed_json", "payload is not valid JSON: nested too deeply") from None
     if not isinstance(raw, dict):
         raise WireError(
             "malformed_json", f"payload must be a JSON object, got {type(raw).__name__}"
@@ -327,15 +330,23 @@ def decode(model: type[M], payload: bytes | str) -> M:
         return _check_required(model.model_validate(raw))
     except ValidationError as exc:
         errors = exc.errors()
-        code = (
-            "invalid_value"
-            if any(e["type"] == "finite_number" for e in errors)
-            else "invalid_payload"
-        )
+        code = "invalid_value" if any(_non_finite(e) for e in errors) else "invalid_payload"
         problems = "; ".join(
             f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in errors
         )
         raise WireError(code, f"{model.__name__}: {problems}") from None
+
+
+def _non_finite(error: Any) -> bool:
+    """True for a validation error that is about a non-finite number: ``NaN``, ``Infinity``,
+    or an integer too large for a float (``1`` followed by 400 zeros)."""
+    if error["type"] == "finite_number":
+        return True
+    value = error.get("input")
+    return error["type"] == "float_type" and type(value) is int and abs(value) > _FLOAT_MAX
+
+
+_FLOAT_MAX = sys.float_info.max
 
 
 def track_state(track: Track, resumable: bool = True) -> TrackState:

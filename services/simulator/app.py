@@ -1,10 +1,14 @@
 """``aislesight simulate``: a fleet of simulated workers publishing ``PoseSample``s.
 
-Each worker walks from goal to goal of the layout along a shortest path (4- or 8-connected,
-as the layout's model) at ``--speed-mps``, pauses briefly at each goal, and publishes its noisy
-position (Gaussian, ``--noise-m``) and direction of travel at ``--rate-hz`` on
-``workers/{worker_id}/pose``; ``t_s`` is wall-clock time (seconds since the epoch); each
-worker holds its ``workers/{worker_id}/alive`` liveliness token while it walks.
+Workers ``{prefix}-1 .. {prefix}-N`` start on distinct random free cells (seeded) and walk from
+goal to goal of the layout (to a random free cell where there is no other goal) along a
+shortest path of the layout model's moves (:mod:`services.simulator.walk`) at ``--speed-mps``,
+stopping 1 to 2 s at each goal. At ``--rate-hz`` each publishes its position with Gaussian
+noise (``--noise-m``; a noisy point in a rack is replaced by the true one) and its true
+direction of travel, without ``layout_id``, on ``workers/{worker_id}/pose`` of the site's key
+space; ``t_s`` is wall-clock time (seconds since the epoch, never going backwards). Each worker
+holds its ``workers/{worker_id}/alive`` liveliness token while it walks. It stops on
+SIGINT/SIGTERM, after ``--duration-s``, or when ``--parent-pid`` is gone.
 """
 
 from __future__ import annotations
@@ -16,8 +20,10 @@ import sys
 import threading
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from contextlib import ExitStack
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
@@ -36,7 +42,7 @@ DEFAULT_LAYOUT = Path(__file__).resolve().parents[2] / "examples" / "paper" / "l
 
 @dataclass(frozen=True)
 class Settings:
-    """Everything the simulator needs."""
+    """Everything the simulator needs (each flag's default is its field's)."""
 
     connect: tuple[str, ...]
     keys: KeySpace
@@ -53,15 +59,30 @@ class Settings:
     """A zenoh configuration file (see :func:`services.session.client_config`)."""
 
 
+def default(name: str) -> Any:
+    """The default of a :class:`Settings` field."""
+    return {f.name: f.default for f in fields(Settings)}[name]
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The simulator's flags (shared by ``python -m services.simulator`` and the CLI)."""
-    p.add_argument("--workers", type=int, default=3, help="number of simulated workers")
+    p.add_argument(
+        "--workers", type=int, default=default("workers"), help="number of simulated workers"
+    )
     p.add_argument("--layout", type=Path, default=DEFAULT_LAYOUT, help="layout JSON file")
-    p.add_argument("--rate-hz", type=float, default=10.0, help="poses per second per worker")
-    p.add_argument("--speed-mps", type=float, default=1.0, help="walking speed")
-    p.add_argument("--noise-m", type=float, default=0.05, help="position noise (std dev)")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
-    p.add_argument("--prefix", default="sim", help="worker ids are <prefix>-1, <prefix>-2, ...")
+    p.add_argument(
+        "--rate-hz", type=float, default=default("rate_hz"), help="poses per second per worker"
+    )
+    p.add_argument("--speed-mps", type=float, default=default("speed_mps"), help="walking speed")
+    p.add_argument(
+        "--noise-m", type=float, default=default("noise_m"), help="position noise (std dev)"
+    )
+    p.add_argument("--seed", type=int, default=default("seed"), help="random seed")
+    p.add_argument(
+        "--prefix",
+        default=default("prefix"),
+        help="worker ids are <prefix>-1, <prefix>-2, ...",
+    )
     p.add_argument("--duration-s", type=float, help="stop after this long (default: never)")
     add_client_flags(p)
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
@@ -98,18 +119,22 @@ def simulate(
     """Publish until ``stop`` (or the duration); returns the number of poses published.
     Walkers follow paths of the layout model's ``connectivity``."""
     walkers = spawn_walkers(layout, settings.workers, settings.seed, connectivity, settings.prefix)
-    publishers = {
-        w.worker_id: session.declare_publisher(settings.keys.worker_pose(w.worker_id))
-        for w in walkers
-    }
-    # each simulated worker holds its `alive` token: trackers end its track when it stops
-    alive = [
-        session.liveliness().declare_token(settings.keys.worker_alive(w.worker_id)) for w in walkers
-    ]
     period = 1.0 / settings.rate_hz
-    start, wall_start = time.monotonic(), time.time()
-    tick, sent = start, 0
-    try:
+    sent = 0
+    with ExitStack() as declared:
+        publishers = {
+            w.worker_id: declared.enter_context(
+                session.declare_publisher(settings.keys.worker_pose(w.worker_id))
+            )
+            for w in walkers
+        }
+        # each simulated worker holds its `alive` token: trackers end its track when it stops
+        for w in walkers:
+            declared.enter_context(
+                session.liveliness().declare_token(settings.keys.worker_alive(w.worker_id))
+            )
+        start, wall_start = time.monotonic(), time.time()
+        tick = start
         while not stop.is_set():
             now_s = wall_start + (time.monotonic() - start)  # wall-clock based, never backwards
             for w in walkers:
@@ -123,11 +148,6 @@ def simulate(
                 break
             tick += period
             stop.wait(max(0.0, tick - time.monotonic()))  # pacing, not synchronisation
-    finally:
-        for pub in publishers.values():
-            pub.undeclare()  # type: ignore[no-untyped-call]
-        for token in alive:
-            token.undeclare()  # type: ignore[no-untyped-call]
     return sent
 
 

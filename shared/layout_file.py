@@ -1,62 +1,64 @@
-"""The canonical layout JSON file: a pydantic model, its JSON schema, load and save."""
+"""The canonical layout JSON file: a pydantic model, its JSON schema, load and save.
+
+The ``model`` section's fields (types, defaults, descriptions) are generated from the
+parameter records of :mod:`shared.core.params`; only ``profile`` is the file's own.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, get_type_hints
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from shared.core.layout import Goal, Layout, format_grid, parse_grid
 from shared.core.params import HmmParams, ModelParams, TrackingParams
+from shared.docstrings import attribute_docs
 
 
 class LayoutFileError(ValueError):
     """A layout file could not be read; the message names the file and the problem."""
 
 
-class HmmSection(BaseModel):
-    """Optional HMM constants (defaults: the paper's)."""
+def param_fields(record: type[Any]) -> dict[str, Any]:
+    """The pydantic fields of a parameter record (:mod:`shared.core.params`) that a layout file
+    may set: the record's type (a ``Literal`` of its ``choices`` metadata), its default and
+    its docstring's entry as description, in field order (``file=False`` fields left out)."""
+    hints, docs = get_type_hints(record), attribute_docs(record)
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(record):
+        if f.metadata.get("file", True):
+            choices = f.metadata.get("choices")
+            kind = Literal[choices] if choices else hints[f.name]
+            out[f.name] = (kind, Field(default=f.default, description=docs.get(f.name)))
+    return out
 
+
+class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-    goal_stay: float = 0.8
-    goal_to_unknown: float = 0.2
-    unknown_stay: float = 0.65
-    unknown_to_goals: float = 0.3
-    unknown_to_irrational: float = 0.05
-    irrational_stay: float = 0.9
-    irrational_to_unknown: float = 0.1
-    window: int = 3
-    phi_threshold: float = 0.5
-    unknown_emission_rational: float = 0.55
-    unknown_emission_irrational: float = 0.1
-    # extensions (off = the paper; see docs/model.md, "Extensions")
-    goal_switch: float = 0.0
-    observation_gain: float = 1.0
-    emission_power: float = 1.0
-    stay_holds_belief: bool = False
-    inference: Literal["viterbi", "forward", "planning"] = "viterbi"
-    # inference = "planning" only (docs/model.md, "Bayesian inverse planning")
-    rationality: float = 1.0
-    turn_rationality: float = 0.2
-    course_rationality: float = 2.0
-    goal_hazard: float = 0.02
-    prior_unknown: float = 0.1
-    prior_irrational: float = 0.05
 
 
-class TrackingSection(BaseModel):
-    """Optional pose-to-action rules."""
+if TYPE_CHECKING:
+    _HmmFields = _Section
+    _TrackingFields = _Section
+    _ModelFields = _Section
+else:
+    _HmmFields = create_model("_HmmFields", __base__=_Section, **param_fields(HmmParams))
+    _TrackingFields = create_model(
+        "_TrackingFields", __base__=_Section, **param_fields(TrackingParams)
+    )
+    _ModelFields = create_model("_ModelFields", __base__=_Section, **param_fields(ModelParams))
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    stay_after_s: float = 1.0
-    max_stays_per_gap: int = 10
-    cell_hysteresis: float = 0.2
-    heading_hysteresis_deg: float = 5.0
-    max_speed_mps: float = 3.0
-    min_motion_m: float = 0.2
+
+class HmmSection(_HmmFields):
+    """Optional HMM constants (defaults: the paper's): the fields of ``HmmParams``."""
+
+
+class TrackingSection(_TrackingFields):
+    """Optional pose-to-action rules: the fields of ``TrackingParams``."""
 
 
 PROFILES: dict[str, dict[str, Any]] = {
@@ -89,27 +91,15 @@ real walking data (THÖR, ``docs/evaluation.md``)."""
 ProfileName = Literal["paper", "open-floor", "planning"]
 
 
-class ModelSection(BaseModel):
+class ModelSection(_ModelFields):
     """Optional model parameters; every field defaults to the project's default, or to the
-    named ``profile``'s value; a key given explicitly overrides the profile's."""
+    named ``profile``'s value; a key given explicitly overrides the profile's. Besides
+    ``profile``, ``hmm`` and ``tracking``: the fields of ``ModelParams``."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
     profile: ProfileName | None = Field(
         default=None,
         description="A named set of values (paper, open-floor, planning; docs/model.md, "
         "Profiles); keys given beside it override its values. Absent: the paper's model.",
-    )
-    fov_deg: float = 120.0
-    vision_range_m: float | None = None
-    slip_eps: float = 0.1
-    gamma: float = 0.999
-    eps_r: float = 3.0
-    eta: float = 0.01
-    max_iterations: int = 100_000
-    connectivity: Literal[4, 8] = Field(
-        default=4,
-        description="Moves of the MDP and of the pose-to-action rules: 4 (the paper) or 8 "
-        "(also the four diagonal moves; see docs/model.md, Extensions).",
     )
     hmm: HmmSection = HmmSection()
     tracking: TrackingSection = TrackingSection()

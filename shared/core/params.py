@@ -1,9 +1,18 @@
-"""Model parameters: frozen records with the paper's values or our documented defaults."""
+"""Model parameters: frozen records with the paper's values or our documented defaults.
+
+Each default and each description is written here once: the layout file's ``model`` section
+(:mod:`shared.layout_file`, ``docs/layout.schema.json``) is generated from these records, their
+field defaults and the ``Attributes:`` of their docstrings. Field metadata says what a file
+may set: ``choices`` (the only values allowed) and ``file=False`` (not a key of the file).
+"""
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
+
+CONNECTIVITIES = (4, 8)
+"""The move connectivities of :class:`ModelParams` (4: the paper)."""
 
 
 @dataclass(frozen=True)
@@ -19,7 +28,7 @@ class ModelParams:
             number"; see ``docs/model.md``).
         eta: Value-iteration stop threshold on the summed absolute change (paper: 0.01).
         max_iterations: Safety cap on value-iteration sweeps.
-        goal_reward: Reward on entering the goal (paper: pi).
+        goal_reward: Reward on entering the goal (paper: pi; fixed, not a layout-file key).
         connectivity: Extension: moves of the MDP and of the pose-to-action rules. 4 (the
             paper): ``up, down, left, right``; 8: also the four diagonal moves (no corner
             cutting), each costing ``sqrt 2 eps_r`` (see ``docs/model.md``, "Extensions").
@@ -32,8 +41,8 @@ class ModelParams:
     eps_r: float = 3.0
     eta: float = 0.01
     max_iterations: int = 100_000
-    goal_reward: float = math.pi
-    connectivity: int = 4
+    goal_reward: float = field(default=math.pi, metadata={"file": False})
+    connectivity: int = field(default=4, metadata={"choices": CONNECTIVITIES})
 
     def __post_init__(self) -> None:
         if not 0.0 < self.fov_deg <= 360.0:
@@ -50,7 +59,7 @@ class ModelParams:
             raise ValueError(f"eta must be positive, got {self.eta}")
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
-        if self.connectivity not in (4, 8):
+        if self.connectivity not in CONNECTIVITIES:
             raise ValueError(f"connectivity must be 4 or 8, got {self.connectivity}")
 
     @property
@@ -99,7 +108,8 @@ class HmmParams:
             ``alpha_t ∝ (alpha_{t-1} T) * B'_t`` (every path summed instead of the best one),
             or ``"planning"``: Bayesian inverse planning on the tables
             (:mod:`shared.core.inverse`; the paper's transitions, ``phi`` and emission rows
-            are then not used, only the four fields below and ``stay_holds_belief``).
+            are then not used, only the ``"planning"``-only fields below and
+            ``stay_holds_belief``).
         rationality: ``"planning"`` only: ``β`` of ``P(a | s, g) ∝ exp(β Q_g(s, a))``, in
             inverse value units of the tables.
         turn_rationality: ``"planning"`` only: ``β`` on turn steps (a recognised turn is
@@ -129,7 +139,7 @@ class HmmParams:
     observation_gain: float = 1.0
     emission_power: float = 1.0
     stay_holds_belief: bool = False
-    inference: str = "viterbi"
+    inference: str = field(default="viterbi", metadata={"choices": INFERENCES})
     rationality: float = 1.0
     turn_rationality: float = 0.2
     course_rationality: float = 2.0

@@ -1,9 +1,12 @@
 import json
+from dataclasses import fields
 from pathlib import Path
 
 import pytest
 
 from shared.core.layout import Goal, Layout, parse_grid
+from shared.core.params import HmmParams, ModelParams, TrackingParams
+from shared.docstrings import attribute_docs
 from shared.layout_file import (
     LayoutFileError,
     layout_json_schema,
@@ -11,9 +14,8 @@ from shared.layout_file import (
     parse_layout_json,
     save_layout,
 )
-from shared.trajectory_file import TrajectoryFileError, read_trajectory
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_round_trip(tmp_path: Path) -> None:
@@ -89,23 +91,51 @@ def test_layout_errors_name_the_problem(text: str, needle: str) -> None:
 
 def test_committed_schema_is_current() -> None:
     committed = json.loads((ROOT / "docs" / "layout.schema.json").read_text())
-    assert committed == layout_json_schema()
+    assert committed == layout_json_schema(), (
+        "docs/layout.schema.json is out of date; regenerate it with: python -c 'import json; "
+        "from shared.layout_file import layout_json_schema as s; "
+        'open("docs/layout.schema.json", "w").write(json.dumps(s(), indent=2, '
+        "ensure_ascii=False) + chr(10))'"
+    )
 
 
-def test_trajectory_optional_heading_and_extra_columns(tmp_path: Path) -> None:
-    path = tmp_path / "t.csv"
-    path.write_text("t_s, x_m ,y_m,heading_rad,speed\n0,1,2,,9\n1,1.5,2,0.5,9\n")
-    rows = read_trajectory(path)
-    assert [r.line for r in rows] == [2, 3]
-    assert rows[0].pose.heading_rad is None and rows[1].pose.heading_rad == 0.5
-    assert rows[0].worker == "worker"
+@pytest.mark.parametrize(
+    ("record", "section"),
+    [(ModelParams, "ModelSection"), (HmmParams, "HmmSection"), (TrackingParams, "TrackingSection")],
+)
+def test_the_model_section_is_the_parameter_records(record: type, section: str) -> None:
+    """Every key of the ``model`` section is a field of a parameter record, with its default
+    and its docstring's description (``goal_reward`` is not a key of the file)."""
+    props = layout_json_schema()["$defs"][section]["properties"]
+    own = {"ModelSection": {"profile", "hmm", "tracking"}}.get(section, set())
+    keys = [f.name for f in fields(record) if f.name != "goal_reward"]
+    assert [k for k in props if k not in own] == keys
+    for f in fields(record):
+        if f.name in keys:
+            assert props[f.name]["default"] == f.default, f.name
+            assert props[f.name]["description"] == attribute_docs(record)[f.name], f.name
+    assert attribute_docs(HmmParams)["goal_stay"] == "P(goal -> same goal) (paper: 0.8)."
 
 
-def test_trajectory_rejects_non_finite_and_extra_fields(tmp_path: Path) -> None:
-    path = tmp_path / "t.csv"
-    path.write_text("t_s,x_m,y_m\n0,nan,2\n")
-    with pytest.raises(TrajectoryFileError, match=r"t.csv:2: column 'x_m' is not finite"):
-        read_trajectory(path)
-    path.write_text("t_s,x_m,y_m\n0,1,2,3\n")
-    with pytest.raises(TrajectoryFileError, match=r"t.csv:2: more fields"):
-        read_trajectory(path)
+def test_choices_and_types_come_from_the_records() -> None:
+    defs = layout_json_schema()["$defs"]
+    assert defs["ModelSection"]["properties"]["connectivity"]["enum"] == [4, 8]
+    assert defs["HmmSection"]["properties"]["inference"]["enum"] == [
+        "viterbi", "forward", "planning",
+    ]  # fmt: skip
+    assert defs["HmmSection"]["properties"]["window"]["type"] == "integer"
+    assert defs["HmmSection"]["properties"]["stay_holds_belief"]["type"] == "boolean"
+    doc = {"name": "x", "grid": [".."], "goals": [{"id": "a", "cell": [0, 0]}]}
+    for model, needle in [
+        ({"connectivity": 6}, "model.connectivity: Input should be 4 or 8"),
+        ({"goal_reward": 1.0}, "model.goal_reward: Extra inputs are not permitted"),
+        ({"hmm": {"window": 2.5}}, "model.hmm.window: Input should be a valid integer"),
+        ({"tracking": {"stay_after_s": "x"}}, "model.tracking.stay_after_s: Input should be"),
+    ]:
+        with pytest.raises(LayoutFileError) as err:
+            parse_layout_json(json.dumps({**doc, "model": model}))
+        assert needle in str(err.value)
+    loaded = parse_layout_json(json.dumps(doc))
+    assert (loaded.model, loaded.hmm, loaded.tracking) == (
+        ModelParams(), HmmParams(), TrackingParams(),
+    )  # fmt: skip

@@ -45,7 +45,9 @@ def test_key_depends_on_layout_and_parameters() -> None:
         policy_key(LAY, ModelParams(connectivity=8)),
     }
     assert len(keys) == 4
-    assert policy_key(LAY, ModelParams()) == policy_key(LAY, ModelParams())
+    # stored tables are found by this key, so it must not change between releases
+    assert policy_key(LAY, ModelParams()) == "b3bb1904d7ce3a099207e0c7294510e5"
+    assert policy_key(LAY, ModelParams(connectivity=8)) == "9bf1e818417d17e46c4dbefcb04ea6c4"
 
 
 def test_the_paper_models_key_is_the_one_from_before_connectivity_existed() -> None:

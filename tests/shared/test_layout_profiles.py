@@ -11,7 +11,7 @@ from shared.core.params import HmmParams, ModelParams, TrackingParams
 from shared.evaluation.harness import Settings, apply_overrides
 from shared.layout_file import PROFILES, LayoutFileError, load_layout, parse_layout_json
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BASE = {"name": "t", "grid": ["...", "..."], "goals": [{"id": "a", "cell": [2, 1]}]}
 
 

@@ -208,7 +208,7 @@ def test_the_documented_evaluation_command_parses() -> None:
     their names say."""
     import re
 
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "evaluation.md").read_text()
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "evaluation.md").read_text()
     blocks = doc.split("```")[1::2]
     top = parse_variants([], re.findall(r"--variant (\S+)", blocks[0]))
     assert "aislesight evaluate all" in blocks[0] and blocks[0].count("--seed") >= 3
@@ -232,7 +232,7 @@ def test_the_recommended_open_floor_model_section_is_the_measured_variant() -> N
 
     from shared.layout_file import parse_layout_json
 
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "evaluation.md").read_text()
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "evaluation.md").read_text()
     snippets = [b.split("\n", 1)[1] for b in doc.split("```")[1::2] if b.startswith("json")]
     shown = [s for s in snippets if '"window": 8' in s]
     assert len(shown) == 1

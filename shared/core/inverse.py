@@ -4,9 +4,22 @@ The hidden state is one of the ``N`` goals, ``unknown`` or ``irrational`` (the o
 :mod:`shared.core.hmm`). The walker's recognised action ``a`` in MDP state ``s`` is evidence
 through its likelihood under each hypothesis:
 
-* goal ``g``: Boltzmann-rational on the goal's tables, ``P(a | s, g) ∝ exp(β · Q_g(s, a))`` over
-  the actions available in ``s`` (``β`` in inverse value units of the tables); 0 when ``g``
-  cannot be reached from the cell;
+* goal ``g``: Boltzmann-rational on the goal's tables with a lapse rate ``ε``:
+  ``P(a | s, g) = (1 − ε) exp(β · Q_g(s, a)) / Σ_b exp(β · Q_g(s, b)) + ε / |available(s)|``
+  over the actions available in ``s`` (``β`` in inverse value units of the tables); 0 when
+  ``g`` cannot be reached from the cell. With ``ε > 0`` a walker heading for ``g`` may take
+  any available action now and then (a side step, a step back), as real walkers do: one
+  detour then costs ``g`` at most a factor ``ε`` against ``irrational``, instead of the
+  ``exp(−β ΔQ)`` of a purely Boltzmann walker, which a few side steps turn into certainty
+  that the walker is aimless. Walkers also keep their course while it still leads to their
+  goal: when the move along the heading ``θ_k`` of ``s`` (the *course move* ``c(s)``) is
+  available and within ``τ`` (value units) of the best available move under ``g``, the walker
+  takes it with probability ``ρ`` and otherwise chooses as above:
+  ``P(a | s, g) = (1 − ε) [ρ_g(s) [a = c(s)] + (1 − ρ_g(s)) Boltzmann] + ε / |available(s)|``,
+  ``ρ_g(s) = ρ`` where the course still gains for ``g``, else 0 (``ρ = 0``: no course
+  keeping). So a straight run is evidence only for which goals it still leads to, not for the
+  goals with a single best move over those with several, and a change of direction is the
+  evidence it is for a walker who keeps its course;
 * ``unknown``: heading for a place that is not in the list, so the tables say nothing about it;
   such a walker keeps its course: ``P(a | s, unknown) ∝ exp(κ · cos(φ_a − θ_k))`` over the
   available actions, ``φ_a`` the direction of move ``a`` and ``θ_k`` the heading of ``s``; turns
@@ -25,6 +38,7 @@ cannot leave, however long the walk.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -64,6 +78,38 @@ def course_table(n_actions: int) -> FloatArray:
     return out
 
 
+def course_actions(n_actions: int) -> npt.NDArray[np.int64]:
+    """``(8,)`` the move along each heading index ``k`` (``-1`` where the model has none: the
+    diagonal headings of the 4-connected model)."""
+    out = np.full(8, -1, dtype=np.int64)
+    for k in range(8):
+        for action, (dx, dy) in move_deltas(8 if n_actions > 7 else 4):
+            if (dx, dy) == (round(math.cos(k * math.pi / 4)), round(math.sin(k * math.pi / 4))):
+                out[k] = int(action)
+    return out
+
+
+def keeps_course_table(q: FloatArray, available: BoolArray, slack: float) -> BoolArray:
+    """``(G, S)`` bool: the course move of each state (:func:`course_actions` of its
+    heading) is available and its ``Q_g`` is within ``slack`` of the best available move's.
+
+    Args:
+        q: ``(G, S, A)`` expected value gains.
+        available: ``(S, A)`` :func:`available_table`.
+        slack: ``τ`` in the value units of the tables (>= 0).
+    """
+    n_states, n_actions = available.shape
+    course = course_actions(n_actions)[np.arange(n_states) % 8]  # (S,)
+    is_move = np.zeros(n_actions, dtype=bool)
+    is_move[[int(a) for a, _ in move_deltas(8 if n_actions > 7 else 4)]] = True
+    best = np.where((available & is_move)[None], q, -np.inf).max(axis=2)  # (G, S)
+    has = course >= 0
+    has[has] = available[np.flatnonzero(has), course[has]]
+    q_course = np.take_along_axis(q, np.maximum(course, 0)[None, :, None], axis=2)[:, :, 0]
+    out: BoolArray = has[None] & (q_course >= best - slack)
+    return out
+
+
 def unknown_table(available: BoolArray, kappa: float) -> FloatArray:
     """``(S, A)`` ``P(a | s, unknown) ∝ exp(κ cos(φ_a − θ_k))`` over the available actions of
     each state (0 for the others); ``available`` is :func:`available_table`."""
@@ -94,6 +140,9 @@ def action_likelihoods(
     beta: float,
     unknown: float,
     n_available: int,
+    lapse: float = 0.0,
+    keep: FloatArray | None = None,
+    on_course: bool = False,
 ) -> FloatArray:
     """``(N+2,)`` likelihood of one action under each hidden state (module docstring).
 
@@ -104,13 +153,60 @@ def action_likelihoods(
         beta: Rationality ``β`` (> 0) of the goal hypotheses for this action.
         unknown: ``P(a | s, unknown)``, the state's :func:`unknown_table` entry.
         n_available: Number of available actions of the state.
+        lapse: Lapse rate ``ε`` in ``[0, 1)`` of the goal hypotheses.
+        keep: ``(N,)`` ``ρ_g(s)``, the probability of keeping the course in the state per
+            goal (``ρ`` times the state's :func:`keeps_course_table` column); ``None``: 0.
+        on_course: The action is the state's course move.
     """
     n = q_sa.shape[0]
     out: FloatArray = np.empty(n + 2)
-    out[:n] = np.exp(beta * q_sa - log_z) * reachable
+    rational = np.exp(beta * q_sa - log_z)
+    if keep is not None:
+        rational = keep * float(on_course) + (1.0 - keep) * rational
+    if lapse > 0.0:
+        rational = (1.0 - lapse) * rational + lapse / n_available
+    out[:n] = rational * reachable
     out[n] = unknown
     out[n + 1] = 1.0 / n_available
     return out
+
+
+@dataclass(frozen=True, eq=False)
+class PlanningTables:
+    """The per-state tables of the planning mode on one layout (:func:`planning_tables`).
+
+    Attributes:
+        n_available: ``(S,)`` int, number of available actions per state.
+        unknown: ``(S, A)`` :func:`unknown_table`.
+        log_z: ``(G, S)`` :func:`log_normalisers` for ``rationality``.
+        log_z_turn: ``(G, S)`` the same for ``turn_rationality``.
+        course: ``(S,)`` int, the course move of each state (``-1``: none).
+        keep: ``(G, S)`` ``ρ_g(s)`` (``course_keeping`` where :func:`keeps_course_table`);
+            ``None`` without course keeping.
+    """
+
+    n_available: npt.NDArray[np.int64]
+    unknown: FloatArray
+    log_z: FloatArray
+    log_z_turn: FloatArray
+    course: npt.NDArray[np.int64]
+    keep: FloatArray | None
+
+
+def planning_tables(layout: Layout, q: FloatArray, n_actions: int, p: HmmParams) -> PlanningTables:
+    """:class:`PlanningTables` of ``(G, S, A)`` expected value gains ``q`` on ``layout``."""
+    avail = available_table(layout, n_actions)
+    keep = None
+    if p.course_keeping > 0.0:
+        keep = p.course_keeping * keeps_course_table(q, avail, p.course_slack).astype(np.float64)
+    return PlanningTables(
+        n_available=avail.sum(axis=1),
+        unknown=unknown_table(avail, p.course_rationality),
+        log_z=log_normalisers(q, avail, p.rationality),
+        log_z_turn=log_normalisers(q, avail, p.turn_rationality),
+        course=course_actions(n_actions)[np.arange(layout.n_states) % 8],
+        keep=keep,
+    )
 
 
 def reset_distribution(n_goals: int, p: HmmParams) -> FloatArray:

@@ -10,12 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from shared.core.actions import Action, n_actions
-from shared.core.inverse import (
-    action_likelihoods,
-    available_table,
-    log_normalisers,
-    unknown_table,
-)
+from shared.core.inverse import PlanningTables, action_likelihoods, planning_tables
 from shared.core.layout import N_HEADINGS, Layout
 from shared.core.observation import Observation, observe_state
 from shared.core.params import HmmParams
@@ -66,16 +61,10 @@ class StepLookup:
         return obs
 
     @cached_property
-    def _planning(self) -> dict[str, npt.NDArray[np.generic]]:
+    def _planning(self) -> PlanningTables:
         """The planning mode's per-state tables, built on first use."""
-        q, p = self._tables.q, self._hmm
-        avail = available_table(self._layout, n_actions(self._tables.params.connectivity))
-        return {
-            "n_available": avail.sum(axis=1),
-            "unknown": unknown_table(avail, p.course_rationality),
-            "log_z": log_normalisers(q, avail, p.rationality),
-            "log_z_turn": log_normalisers(q, avail, p.turn_rationality),
-        }
+        conn = self._tables.params.connectivity
+        return planning_tables(self._layout, self._tables.q, n_actions(conn), self._hmm)
 
     def likelihood(self, state: int, action: Action) -> ActionLikelihood:
         """:func:`~shared.core.inverse.action_likelihoods` of the tables, with the observation
@@ -90,17 +79,20 @@ class StepLookup:
         got = memo.get(key)
         if got is None:
             tabs, p, a, tables = self._planning, self._hmm, int(action), self._tables
-            unknown = float(tabs["unknown"][state, a])
+            unknown = float(tabs.unknown[state, a])
             if not unknown > 0.0:
                 raise ValueError(f"action {action.wire_name} is not available in state {state}")
             turn = action in (Action.TURN_CW, Action.TURN_CCW)
             row = action_likelihoods(
                 tables.q[:, state, a],
-                tabs["log_z_turn" if turn else "log_z"][:, state],  # type: ignore[arg-type]
+                (tabs.log_z_turn if turn else tabs.log_z)[:, state],
                 tables.reachable[:, state // N_HEADINGS],
                 p.turn_rationality if turn else p.rationality,
                 unknown,
-                int(tabs["n_available"][state]),
+                int(tabs.n_available[state]),
+                p.lapse,
+                None if tabs.keep is None else tabs.keep[:, state],
+                int(tabs.course[state]) == a,
             )
             obs = observe_state(tables.q, tables.reachable, state, action)
             got = ActionLikelihood(obs, row, row / row.sum())

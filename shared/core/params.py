@@ -116,6 +116,16 @@ class HmmParams:
             mostly the pose's heading settling; 0 makes a turn no evidence between goals).
         course_rationality: ``"planning"`` only: ``κ`` of ``unknown`` (heading for a place not
             in the list, keeping its course): ``P(a) ∝ exp(κ cos(φ_a − θ))``.
+        lapse: ``"planning"`` only: lapse rate ``ε`` in ``[0, 1)``: the share of a goal's
+            action likelihood spread evenly over the available actions,
+            ``P(a | s, g) = (1 − ε) Boltzmann + ε / |available(s)|`` (a walker heading for a
+            goal sometimes steps aside; 0: purely Boltzmann-rational).
+        course_keeping: ``"planning"`` only: ``ρ`` in ``[0, 1)``, the probability that a
+            walker heading for a goal keeps its course (the move along its heading) where that
+            move still leads to the goal (within ``course_slack`` of the best move's value);
+            0: no course keeping (:mod:`shared.core.inverse`).
+        course_slack: ``"planning"`` only: ``τ`` (>= 0, value units of the tables): how far
+            below the best move's value the course move may be and still lead to the goal.
         goal_hazard: ``"planning"`` only: per-step probability ``h`` that the hidden state is
             redrawn from the reset distribution (a change of goal, of mind, of behaviour).
         prior_unknown: ``"planning"`` only: mass of ``unknown`` in the reset distribution
@@ -143,6 +153,9 @@ class HmmParams:
     rationality: float = 1.0
     turn_rationality: float = 0.2
     course_rationality: float = 2.0
+    lapse: float = 0.0
+    course_keeping: float = 0.0
+    course_slack: float = 0.5
     goal_hazard: float = 0.02
     prior_unknown: float = 0.1
     prior_irrational: float = 0.05
@@ -162,6 +175,13 @@ class HmmParams:
             raise ValueError(f"rationality must be positive, got {self.rationality}")
         if not (self.turn_rationality >= 0.0 and self.course_rationality >= 0.0):
             raise ValueError("turn_rationality and course_rationality must be >= 0")
+        if not 0.0 <= self.lapse < 1.0:
+            raise ValueError(f"lapse must be in [0, 1), got {self.lapse}")
+        if not (0.0 <= self.course_keeping < 1.0 and self.course_slack >= 0.0):
+            raise ValueError(
+                "course_keeping must be in [0, 1) and course_slack >= 0, got "
+                f"{self.course_keeping} and {self.course_slack}"
+            )
         if not 0.0 < self.goal_hazard < 1.0:
             raise ValueError(f"goal_hazard must be in (0, 1), got {self.goal_hazard}")
         if not (

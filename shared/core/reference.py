@@ -406,6 +406,14 @@ def _course(action: str, k: int) -> float:
     return math.cos(math.atan2(dy, dx) - k * math.pi / 4)
 
 
+def _ahead(k: int, usable: list[str]) -> str | None:
+    """The usable move straight along heading ``k``, if any."""
+    for name in deltas(8):
+        if name in usable and _course(name, k) > 1.0 - 1e-9:
+            return name
+    return None
+
+
 def planning_run(
     layout: Layout,
     q: list[list[list[float]]],
@@ -421,8 +429,13 @@ def planning_run(
     ``irrational``: one over the number of those actions. Transition: keep the state with
     ``1 − h``, else draw it from ``π`` (``prior_unknown``, ``prior_irrational``, the rest even
     over the goals); ``π`` is the start. A ``stay`` under ``stay_holds_belief`` changes nothing.
-    Turns use ``turn_rationality`` for ``β``. ``unknown``: ``exp(κ cos(move direction − heading))``
-    over the same actions, turns and ``stay`` counting as ``exp(0)``.
+    Turns use ``turn_rationality`` for ``β``. With ``lapse`` ``ε`` a goal's likelihood is
+    ``(1 − ε)`` that plus ``ε`` over the number of those actions. Course keeping (``ρ`` =
+    ``course_keeping`` > 0): where the move straight along the heading is usable and its
+    ``Q_g`` is at least the best usable move's minus ``course_slack``, the Boltzmann term is
+    ``ρ [act is that move] + (1 − ρ)`` times itself. ``unknown``:
+    ``exp(κ cos(move direction − heading))`` over the same actions, turns and ``stay``
+    counting as ``exp(0)``.
 
     Args:
         q: ``q[g][s][a]`` expected value gains; ``reachable[g][c]`` per goal and cell index.
@@ -457,7 +470,14 @@ def planning_run(
             scores = [beta * q[g][s][names.index(b)] for b in usable]
             top = max(scores)
             z = sum(math.exp(v - top) for v in scores)
-            lik.append(math.exp(beta * q[g][s][names.index(act)] - top) / z)
+            boltzmann = math.exp(beta * q[g][s][names.index(act)] - top) / z
+            ahead = _ahead(state[2], usable)
+            if p.course_keeping > 0 and ahead is not None:
+                moves = [q[g][s][names.index(b)] for b in usable if b in deltas(8)]
+                if q[g][s][names.index(ahead)] >= max(moves) - p.course_slack:
+                    rho = p.course_keeping
+                    boltzmann = rho * (act == ahead) + (1.0 - rho) * boltzmann
+            lik.append((1.0 - p.lapse) * boltzmann + p.lapse / len(usable))
         weights = {b: math.exp(p.course_rationality * _course(b, state[2])) for b in usable}
         lik.append(weights[act] / sum(weights.values()))
         lik.append(1.0 / len(usable))

@@ -12,7 +12,9 @@ from shared.core.actions import Action
 from shared.core.intent import IntentModel, advance, apply_step, new_track
 from shared.core.inverse import (
     action_likelihoods,
+    course_actions,
     course_table,
+    keeps_course_table,
     log_normalisers,
     planning_step,
     reset_distribution,
@@ -56,6 +58,9 @@ def cases(draw: st.DrawFn) -> tuple[Layout, HmmParams, list[Step], int]:
         rationality=draw(st.floats(0.01, 5.0)),
         turn_rationality=draw(st.floats(0.0, 2.0)),
         course_rationality=draw(st.floats(0.0, 4.0)),
+        lapse=draw(st.sampled_from((0.0, 0.05, 0.3, 0.9))),
+        course_keeping=draw(st.sampled_from((0.0, 0.5, 0.9))),
+        course_slack=draw(st.sampled_from((0.0, 0.5, 3.0))),
         goal_hazard=draw(st.floats(1e-4, 0.5)),
         prior_unknown=draw(st.floats(0.0, 0.4)),
         prior_irrational=draw(st.floats(0.01, 0.4)),
@@ -94,11 +99,12 @@ def test_planning_matches_reference(case: tuple[Layout, HmmParams, list[Step], i
         st.tuples(st.integers(0, LAY.n_states - 1), st.integers(0, 6)), min_size=1, max_size=50
     ),
     st.floats(0.05, 20.0),
+    st.sampled_from((0.0, 0.1)),
 )
 def test_thousands_of_steps_stay_finite_and_normalised(
-    pairs: list[tuple[int, int]], beta: float
+    pairs: list[tuple[int, int]], beta: float, lapse: float
 ) -> None:
-    p = HmmParams(inference="planning", rationality=beta, goal_hazard=1e-3)
+    p = HmmParams(inference="planning", rationality=beta, goal_hazard=1e-3, lapse=lapse)
     model = IntentModel(LAY, TABLES, p)
     belief = new_track(model).belief
     for s, a in (pairs * (3000 // len(pairs) + 1))[:3000]:
@@ -126,7 +132,10 @@ def test_likelihoods_are_boltzmann_over_available_actions() -> None:
     assert lik[0] == pytest.approx(2.0 / z)
     assert lik[1] == keep[3]
     assert lik[2] == pytest.approx(1.0 / 3.0)  # irrational: uniform over the 3 available
-    unreachable = action_likelihoods(q[:, 0], log_z, np.array([False]), 1.0, 0.1, 7)
+    lapsed = action_likelihoods(q[:, 3], log_z, np.array([True]), 1.0, keep[3], 3, lapse=0.3)
+    assert lapsed[0] == pytest.approx(0.7 * 2.0 / z + 0.3 / 3.0)  # a lapse: any available action
+    assert lapsed[1:].tolist() == lik[1:].tolist()  # unknown and irrational do not lapse
+    unreachable = action_likelihoods(q[:, 0], log_z, np.array([False]), 1.0, 0.1, 7, lapse=0.3)
     assert unreachable[0] == 0.0 and unreachable[2] == pytest.approx(1 / 7)
 
 
@@ -181,3 +190,77 @@ def test_planning_parameters_are_checked() -> None:
         HmmParams(rationality=0.0)
     with pytest.raises(ValueError, match="prior"):
         HmmParams(prior_unknown=0.6, prior_irrational=0.5)
+
+
+def test_a_lapse_keeps_a_detour_from_looking_aimless() -> None:
+    # a walk to goal a with one step back: without a lapse the step back costs a factor
+    # exp(-beta dQ) against the other hypotheses, and a is lost; with one it costs at most
+    # the lapse rate, and a stays first
+    lay = layout_from_rows(["............"], {"a": (11, 0), "b": (0, 0)})
+    tables = build_policy(lay, ModelParams())
+    walk = (
+        [(i, Action.RIGHT) for i in range(2, 6)]
+        + [(6, Action.LEFT)]
+        + [
+            (5, Action.RIGHT),
+            (6, Action.RIGHT),
+        ]
+    )
+    after = {}
+    for lapse in (0.0, 0.1):
+        p = HmmParams(inference="planning", rationality=3.0, lapse=lapse)
+        model = IntentModel(lay, tables, p)
+        belief = new_track(model).belief
+        for x, a in walk:
+            est = apply_step(model, belief, Step(0, 0, (x, 0), 0, (x, 0), 0, a))
+            belief = est.belief
+        after[lapse] = est.probabilities
+    assert after[0.0][0] < 0.5 and int(np.argmax(after[0.0])) != 0
+    assert after[0.1][0] > 0.9
+
+
+def test_course_keeping_makes_a_straight_run_evidence_of_direction_only() -> None:
+    # walking east along an open 3-row floor: goal a lies straight ahead (one best move),
+    # goal b ahead and to the north-east (east and north-east both lead to it). Without
+    # course keeping every step east favours a (b has two good moves to share its
+    # probability between); with it, a step along the heading is what a walker to either goal
+    # does, and the two stay close
+    lay = layout_from_rows(["." * 14] * 3, {"a": (13, 0), "b": (13, 2)})
+    tables = build_policy(lay, ModelParams(connectivity=8))
+    ratio = {}
+    for rho in (0.0, 0.9):
+        p = HmmParams(inference="planning", rationality=2.0, course_keeping=rho, course_slack=1.0)
+        model = IntentModel(lay, tables, p)
+        belief = new_track(model).belief
+        for x in range(0, 4):
+            est = apply_step(model, belief, Step(0, 0, (x, 0), 0, (x, 0), 0, Action.RIGHT))
+            belief = est.belief
+        ratio[rho] = est.probabilities[0] / est.probabilities[1]
+    assert ratio[0.0] > 3.0 * ratio[0.9]
+    assert ratio[0.9] < 3.0
+
+
+def test_course_moves_and_keeps_course_table() -> None:
+    assert course_actions(11).tolist() == [
+        int(a)
+        for a in (
+            Action.RIGHT,
+            Action.UP_RIGHT,
+            Action.UP,
+            Action.UP_LEFT,
+            Action.LEFT,
+            Action.DOWN_LEFT,
+            Action.DOWN,
+            Action.DOWN_RIGHT,
+        )
+    ]
+    assert course_actions(7).tolist() == [3, -1, 0, -1, 2, -1, 1, -1]
+    # one state facing east (k = 0) whose moves are up, down, right (left blocked)
+    q = np.full((1, 8, 7), -50.0)
+    q[0, 0, :] = [-1.0, -5.0, -99.0, -1.4, -0.5, -0.5, -3.0]
+    avail = np.zeros((8, 7), dtype=bool)
+    avail[0] = [True, True, False, True, True, True, True]
+    assert keeps_course_table(q, avail, 0.5)[0, 0]  # right is 0.4 below up, the best move
+    assert not keeps_course_table(q, avail, 0.3)[0, 0]
+    avail[0, 3] = False  # right blocked: no course to keep
+    assert not keeps_course_table(q, avail, 10.0)[0, 0]

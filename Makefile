@@ -13,7 +13,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 
-.PHONY: install run paper test test-containers lint types pytest bench bench-services clean
+.PHONY: install run paper test test-containers lint types pytest bench bench-services soak clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -51,6 +51,12 @@ bench: install
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
 	$(BIN)/python bench/policy_build.py --connectivity 8
 	$(BIN)/python bench/core_step.py
+
+SOAK_MINUTES ?= 10
+SOAK_WORKERS ?= 500
+SOAK_RATE_HZ ?= 10
+soak: install
+	$(BIN)/python bench/soak.py --minutes $(SOAK_MINUTES) --workers $(SOAK_WORKERS) --rate-hz $(SOAK_RATE_HZ)
 
 bench-services: install
 	$(BIN)/python bench/tracker_load.py --workers 1000 --rate-hz 2 --burst-workers 400

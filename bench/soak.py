@@ -18,7 +18,9 @@ Samples CPU (% of one core) and RSS of every process every ``--sample-s`` from `
 plots them. Ends with one JSON line:
 
 - ``offered``: poses published; ``handled``: poses the trackers handled (their
-  ``poses_handled`` counters), ``lost_poses = offered - handled``;
+  ``poses_handled`` counters), ``lost_poses = offered - handled``; ``received_min``: the
+  fewest poses one tracker received (every tracker receives every pose: below ``offered``,
+  poses were lost on the way to it);
 - ``published``: estimates the trackers published (``intents_published``), ``estimates``:
   distinct ``(worker, seq)`` seen here, ``lost_estimates = published - estimates``;
   ``lost = lost_poses + lost_estimates``;
@@ -499,6 +501,9 @@ def summary(
         "offered_per_s": round(published["offered"] / published["elapsed_s"], 1),
         "publisher_max_lag_ms": round(published["max_lag_ms"], 1),
         "handled": handled,
+        "received_min": min(
+            (c.get("poses_received", 0) for c in watch.counters.values()), default=0
+        ),
         "rejected": rejected,
         "published": watch.total("intents_published"),
         "estimates": watch.estimates,

@@ -112,6 +112,22 @@ def test_a_full_then_read_only_cache_directory(tmp_path: Path, small_fs: Path) -
         filler = fill(small_fs)
         assert "No space left on device" in refusal(st, rejected, statuses, "full-1")
         still_serving(st)
+        # room for a document but not for its tables: the build fails and says why
+        with filler.open("r+b") as handle:
+            handle.truncate(filler.stat().st_size - 8192)
+        open_floor = SMALL | {"name": "open-1", "grid": ["." * 20] * 20}
+        st.s.put(K.layout("open-1"), json.dumps(open_floor).encode())
+        failed = wait_until(
+            "open-1's failed build",
+            lambda: [
+                s for s in statuses.items(K.policy_status("open-1")) if s["state"] == "failed"
+            ],
+        )
+        print(f"open-1: failed build: {failed[-1]['message']}")
+        assert "No space left on device" in failed[-1]["message"]
+        assert not list(small_fs.glob(".*.aislpol.*")), "a temporary table file was left"
+        fill(small_fs)
+        still_serving(st)
         publish_rows(st.s, ["dw"], range(12, 24))
 
         assert _mount("-o", "remount,ro", str(small_fs))

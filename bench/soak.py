@@ -29,7 +29,9 @@ plots them. Ends with one JSON line:
 - ``p50_ms``, ``p99_ms``, ``max_ms``: pose -> estimate latency at this subscriber, after the
   warm-up (the first quarter of the run, at most 60 s);
 - ``rss_growth_mb``: per process, RSS at the end minus RSS at the end of the warm-up;
-  ``rss_mb``, ``cpu_pct``: per process, the last RSS and the mean CPU after the warm-up.
+  ``rss_mb``, ``cpu_pct``: per process, the last RSS and the mean CPU after the warm-up;
+- ``load_avg``: the machine's mean 1-minute load average after the warm-up (with ``cpus``:
+  how much else ran beside the stack).
 """
 
 from __future__ import annotations
@@ -139,14 +141,17 @@ def publish(endpoint: str, workers: int, rate_hz: float, seconds: float, out: Pa
 
 
 # --- SSE clients ----------------------------------------------------------------------------
-async def sse_client(port: int, stop: asyncio.Event, ready: list[int]) -> dict[str, Any]:
-    """One client of ``/api/v1/events``: intents, seq gaps, ``dropped`` and ``reset`` seen."""
+async def sse_client(
+    port: int, stop: asyncio.Event, ready: list[int], out: dict[str, int]
+) -> dict[str, int]:
+    """One client of ``/api/v1/events``: counts intents, seq gaps, ``dropped`` and ``reset``
+    events into ``out`` as they come."""
     reader, writer = await asyncio.open_connection("127.0.0.1", port)
     writer.write(b"GET /api/v1/events HTTP/1.1\r\nHost: soak\r\n\r\n")
     await reader.readuntil(b"\r\n\r\n")
     ready.append(1)
     last: dict[bytes, int] = {}
-    out = {"intents": 0, "gaps": 0, "dropped": 0, "resets": 0}
+    out.update(intents=0, gaps=0, dropped=0, resets=0)
     carry = b""
     while not stop.is_set():
         try:
@@ -175,17 +180,21 @@ async def sse_client(port: int, stop: asyncio.Event, ready: list[int]) -> dict[s
 
 
 def sse_process(port: int, clients: int, out: Path) -> None:
-    """The SSE process: ``clients`` clients until stdin closes; results to ``out``."""
+    """The SSE process: ``clients`` clients until stdin gives the number of estimates to
+    expect and every client has seen that many (at most 30 s more); results to ``out``."""
 
     async def run() -> list[dict[str, Any]]:
         stop = asyncio.Event()
         ready: list[int] = []
-        tasks = [asyncio.create_task(sse_client(port, stop, ready)) for _ in range(clients)]
+        counts: list[dict[str, int]] = [{"intents": 0} for _ in range(clients)]
+        tasks = [asyncio.create_task(sse_client(port, stop, ready, c)) for c in counts]
         while len(ready) < clients:
             await asyncio.sleep(0.05)
         print("sse ready", flush=True)
-        await asyncio.to_thread(sys.stdin.read)
-        await asyncio.sleep(1.0)  # what the gateway still had in flight
+        expected = int((await asyncio.to_thread(sys.stdin.readline)).strip() or 0)
+        deadline = time.perf_counter() + 30.0
+        while min(c["intents"] for c in counts) < expected and time.perf_counter() < deadline:
+            await asyncio.sleep(0.1)  # what the gateway still has in flight
         stop.set()
         return list(await asyncio.gather(*tasks))
 
@@ -269,6 +278,7 @@ class Sampler:
         self.pids = dict(pids)
         self.period_s = period_s
         self.samples: dict[str, list[tuple[float, float, float]]] = {n: [] for n in pids}
+        self.load: list[tuple[float, float]] = []  # (time, 1-minute load average)
         self._prev: dict[str, tuple[float, float]] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
@@ -290,6 +300,7 @@ class Sampler:
     def _loop(self) -> None:
         while not self._stop.is_set():
             now = time.perf_counter()
+            self.load.append((now, os.getloadavg()[0]))
             for name, pid in self.pids.items():
                 got = self.read(pid)
                 if got is None:
@@ -432,6 +443,8 @@ def run(args: argparse.Namespace, work: Path) -> dict[str, Any]:
             settle(watch, published["offered"])
             metrics = stack.metrics()
             assert sse.stdin is not None
+            watch.parse()
+            sse.stdin.write(f"{watch.estimates}\n".encode())
             sse.stdin.close()
             sse.wait(timeout=60)
             sampler.close()
@@ -526,6 +539,10 @@ def summary(
         "rss_growth_mb": rss_growth,
         "rss_mb": rss,
         "cpu_pct": cpu,
+        "load_avg": round(
+            float(np.mean([v for t, v in sampler.load if t >= warm_until] or [0])), 1
+        ),
+        "cpus": os.cpu_count(),
         "plot": str(args.plot) if args.plot else None,
     }
 

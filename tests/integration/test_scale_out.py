@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import signal
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +35,6 @@ from tests.integration.support import (
     ROWS,
     Collector,
     Proc,
-    TimedCollector,
     by_seq,
     client,
     free_port,
@@ -60,7 +58,7 @@ class Bus:
     log_dir: Path
     cache_dir: Path
     session: zenoh.Session
-    intents: TimedCollector
+    intents: Collector
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +78,7 @@ def bus(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bus]:
         )  # fmt: skip
         procs.append(cache)
         wait_until("the paper tables", lambda: ready_status(session, K, LAYOUT_ID), timeout_s=60)
-        yield Bus(endpoint, log_dir, cache_dir, session, TimedCollector(session, K.all_intents()))
+        yield Bus(endpoint, log_dir, cache_dir, session, Collector(session, K.all_intents()))
         assert cache.stop() == 0, cache.log()
         procs.remove(cache)
     finally:
@@ -141,6 +139,18 @@ def wait_for_owners(
     return expected
 
 
+def wait_for_rows(bus: Bus, workers: list[str], want: list[dict[str, Any]], last: int) -> None:
+    """Wait until every worker's estimates of the poses up to ``ROWS[last]`` have arrived
+    (``want``: replay's records of the whole walk): the trackers are done with them."""
+    n = len([r for r in want if r["detected_t_s"] <= ROWS[last].pose.t_s])
+    assert n > 0
+
+    def arrived() -> bool:
+        return all(len(by_seq(bus.intents.items(K.worker_intent(w)))) >= n for w in workers)
+
+    wait_until(f"the estimates of rows 0..{last}", arrived)
+
+
 def assert_every_walk_equals_replay(
     bus: Bus, workers: list[str], want: list[dict[str, Any]]
 ) -> None:
@@ -156,8 +166,9 @@ def assert_every_walk_equals_replay(
 
 def test_two_trackers_share_workers_hand_over_and_survive_kill_9(bus: Bus) -> None:
     """t1 alone; t2 joins mid-walk (half the workers move to it); t1 is killed with SIGKILL
-    (its workers continue on t2 within 3 s). Every worker's estimates, deduplicated by seq,
-    equal ``replay``'s exactly: nothing dropped, nothing tracked twice, no reset."""
+    (its workers continue on t2; how soon is measured by ``bench/tracker_failover.py``). Every
+    worker's estimates, deduplicated by seq, equal ``replay``'s exactly: nothing dropped,
+    nothing tracked twice, no reset."""
     want = paper_records()
     on_t1, on_t2 = split_workers("sw", "so-t1", "so-t2", 3)
     workers = on_t1 + on_t2
@@ -170,17 +181,11 @@ def test_two_trackers_share_workers_hand_over_and_survive_kill_9(bus: Bus) -> No
         expected_owners = {w: ["so-t1"] for w in on_t1} | {w: ["so-t2"] for w in on_t2}
         wait_until("the hand-over to t2", lambda: tracked(bus.session) == expected_owners)
         publish_rows(bus.session, workers, range(12, 24))
-        time.sleep(0.3)
-        before = {w: len(bus.intents.items(K.worker_intent(w))) for w in workers}
+        wait_for_rows(bus, workers, want, 23)  # everything published so far is tracked
         t1.popen.kill()  # SIGKILL: no goodbye, no hand-over message
-        killed_at = time.monotonic()
         t1.popen.wait()
         publish_rows(bus.session, workers, range(24, len(ROWS)))
         assert_every_walk_equals_replay(bus, workers, want)
-        for w in on_t1:  # continued on t2, well within 3 s of the kill
-            timed = bus.intents.timed(K.worker_intent(w))
-            first_after = min(t for t, v in timed[before[w] :] if t > killed_at)
-            assert first_after - killed_at < 3.0
         assert tracked(bus.session) == {w: ["so-t2"] for w in workers}
         counters = stats(bus.session, "so-t2")
         assert counters["workers_resumed"] >= 6, counters  # 3 at the join, 3 after the kill
@@ -193,9 +198,10 @@ def test_two_trackers_share_workers_hand_over_and_survive_kill_9(bus: Bus) -> No
             assert t2.stop() == 0, t2.log()
 
 
-def test_a_hung_tracker_loses_its_workers_within_3_s(bus: Bus) -> None:
+def test_a_hung_tracker_loses_its_workers_to_the_survivor(bus: Bus) -> None:
     """SIGSTOP (a hung process keeps its TCP connection): the 2 s lease expires its session,
-    the survivor takes its workers over from their last estimates."""
+    the survivor takes its workers over from their last estimates (how soon is measured by
+    ``bench/tracker_failover.py --hang``)."""
     want = paper_records()
     both = {"so-h1", "so-h2"}
     hung_workers, others = split_workers("hw", "so-h1", "so-h2", 2)
@@ -205,14 +211,10 @@ def test_a_hung_tracker_loses_its_workers_within_3_s(bus: Bus) -> None:
     try:
         publish_rows(bus.session, workers, range(0, 12))
         wait_for_owners(bus, workers, both, "both trackers")
-        time.sleep(0.3)
+        wait_for_rows(bus, workers, want, 11)
         h1.popen.send_signal(signal.SIGSTOP)
-        stopped_at = time.monotonic()
         publish_rows(bus.session, workers, range(12, len(ROWS)), pause_s=0.1)
         assert_every_walk_equals_replay(bus, workers, want)
-        for w in hung_workers:
-            after = [t for t, _ in bus.intents.timed(K.worker_intent(w)) if t > stopped_at]
-            assert after and after[0] - stopped_at < 3.0
         assert tracked(bus.session) == {w: ["so-h2"] for w in workers}
     finally:
         h1.popen.kill()  # never resumed: a resumed one would rejoin (see docs/contract.md)
@@ -435,9 +437,7 @@ def test_the_trackers_answer_a_query_for_the_latest_estimates(bus: Bus) -> None:
     t = tracker(bus, "so-q")
     try:
         publish_rows(bus.session, ["q1", "q2"], range(0, 8))
-        key = K.worker_intent("q1")
-        wait_until("q1's estimates", lambda: bus.intents.items(key))
-        time.sleep(0.3)
+        wait_for_rows(bus, ["q1", "q2"], paper_records(), 7)
         replies = {
             str(r.ok.key_expr): json.loads(r.ok.payload.to_bytes())
             for r in bus.session.get(K.all_intents(), timeout=2.0)

@@ -37,20 +37,13 @@ class Action(IntEnum):
         """Lower-case name used on the wire (``"turn_ccw"``)."""
         return self.name.lower()
 
-    @classmethod
-    def from_wire(cls, name: str) -> Action:
-        """Parse a wire name such as ``"up"`` or ``"turn_cw"``."""
-        try:
-            return cls[name.upper()]
-        except KeyError:
-            raise ValueError(f"unknown action {name!r}") from None
-
 
 N_ACTIONS = 7
 """Actions of the paper's (4-connected) model."""
 N_ACTIONS_8 = 11
 """Actions of the 8-connected model (the paper's seven plus four diagonal moves)."""
 CONNECTIVITIES = (4, 8)
+"""The move connectivities (4: the paper's moves; 8: also the diagonals)."""
 MOVES: tuple[Action, ...] = (Action.UP, Action.DOWN, Action.LEFT, Action.RIGHT)
 MOVE_DELTAS: tuple[tuple[int, int], ...] = ((0, 1), (0, -1), (-1, 0), (1, 0))
 """``(dx, dy)`` of ``up, down, left, right``."""

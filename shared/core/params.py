@@ -11,8 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-CONNECTIVITIES = (4, 8)
-"""The move connectivities of :class:`ModelParams` (4: the paper)."""
+from shared.core.actions import CONNECTIVITIES
 
 
 @dataclass(frozen=True)

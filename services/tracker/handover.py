@@ -53,6 +53,13 @@ class WorkerBuffer:
         self.poses = deque(maxlen=self.max_poses)
         self.intents = deque(maxlen=INTENT_HISTORY)
 
+    def keep_pose(self, key: str, payload: bytes) -> bool:
+        """Keep one pose; True when that pushed the oldest kept pose out (count it: a
+        take-over can no longer replay it)."""
+        full = len(self.poses) == self.max_poses
+        self.poses.append((key, payload))
+        return full
+
 
 @dataclass(frozen=True)
 class Resume:

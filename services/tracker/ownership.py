@@ -1,6 +1,7 @@
 """Which workers a tracker lets go, stops holding or takes over when the set of live trackers
-changes: pure decisions over worker ids (:class:`services.tracker.app.TrackerService` carries
-them out, in the order of the fields of :class:`Moves`)."""
+changes, where a pose goes, and when the loop stalled: pure decisions over worker ids
+(:class:`services.tracker.service.Tracker` carries them out, the moves in the order of the
+fields of :class:`Moves`)."""
 
 from __future__ import annotations
 
@@ -53,3 +54,44 @@ def members_changed(
         acquire=tuple(w for w in elsewhere if owns(w)),
         unacquire=tuple(w for w in acquiring if not owns(w)),
     )
+
+
+STALL_S = 1.0
+"""A pass of the loop this much later than the previous one means the process was stopped or
+starved: long enough for the router to expire the session (lease 2 s) soon after."""
+STALL_GRACE_S = 2.5
+"""After a stall, workers are taken over again this much later (the session reconnects within
+about 1.5 s and the other trackers let go)."""
+
+KEEP = "keep"
+WAIT = "wait"
+TRACK = "track"
+
+
+def route_pose(owned: bool, tracked: bool, acquiring: bool, settling: bool) -> str:
+    """Where a pose of a worker goes.
+
+    Args:
+        owned: This tracker now tracks the worker (rendezvous hashing).
+        tracked: The worker is tracked here already.
+        acquiring: The worker is waiting for its take-over.
+        settling: The live trackers changed lately (or this tracker is still asking them for
+            their estimates): a previous owner may still be letting go.
+
+    Returns:
+        ``keep`` (buffer it: another tracker's, or one waiting for its take-over), ``wait``
+        (buffer it and take the worker over once settled) or ``track``.
+
+    >>> route_pose(True, False, False, True), route_pose(True, True, False, True)
+    ('wait', 'track')
+    """
+    if not owned or acquiring:
+        return KEEP
+    if not tracked and settling:
+        return WAIT
+    return TRACK
+
+
+def stalled(gap_s: float) -> bool:
+    """True when the loop's passes were ``gap_s`` apart: long enough for a stall."""
+    return gap_s > STALL_S

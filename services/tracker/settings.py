@@ -58,12 +58,24 @@ class Settings:
 
 
 def default(name: str) -> object:
-    """The default of a :class:`Settings` field (each flag's default is the field's)."""
+    """The default of a :class:`Settings` field, the only place each is written (the flags
+    default to ``None``: "not given")."""
     return {f.name: f.default for f in fields(Settings)}[name]
 
 
+TUNING = (
+    "max_held",
+    "fetch_timeout_s",
+    "stats_period_s",
+    "handover_grace_s",
+    "handover_poses",
+    "lease_ms",
+)
+"""The fields set by a flag of the same name, taken as given (else the field's default)."""
+
+
 def parser() -> argparse.ArgumentParser:
-    """The flags of ``python -m services.tracker``."""
+    """The flags of ``python -m services.tracker`` (each help names the field's default)."""
     p = argparse.ArgumentParser(
         prog="python -m services.tracker",
         description="Turn workers' poses into intent estimates (one per HMM step).",
@@ -75,23 +87,40 @@ def parser() -> argparse.ArgumentParser:
         help="trackers sharing workers (default 'active', or 'layout-<id>' with --layout-id)",
     )
     p.add_argument(
-        "--max-held", type=int, default=default("max_held"), help="poses held while no tables"
+        "--max-held",
+        type=int,
+        help=f"poses held while no tables (default {default('max_held')})",
     )
     p.add_argument("--instance", help="instance id (default <host>-<pid>)")
-    p.add_argument("--fetch-timeout-s", type=float, default=default("fetch_timeout_s"))
-    p.add_argument("--stats-period-s", type=float, default=default("stats_period_s"))
+    p.add_argument(
+        "--fetch-timeout-s",
+        type=float,
+        help=f"timeout of one query to the policy cache (default {default('fetch_timeout_s'):g})",
+    )
+    p.add_argument(
+        "--stats-period-s",
+        type=float,
+        help=f"how often counters are published (default {default('stats_period_s'):g})",
+    )
     p.add_argument(
         "--worker-ttl-s",
         type=float,
         help="expire a worker after this long without a pose (env AISLESIGHT_WORKER_TTL_S; "
         f"default {default('worker_ttl_s'):g})",
     )
-    p.add_argument("--handover-grace-s", type=float, default=default("handover_grace_s"))
-    p.add_argument("--handover-poses", type=int, default=default("handover_poses"))
+    p.add_argument(
+        "--handover-grace-s",
+        type=float,
+        help=f"wait before taking a moved worker over (default {default('handover_grace_s'):g})",
+    )
+    p.add_argument(
+        "--handover-poses",
+        type=int,
+        help=f"poses kept per worker tracked elsewhere (default {default('handover_poses')})",
+    )
     p.add_argument(
         "--lease-ms",
         type=int,
-        default=default("lease_ms"),
         help=f"zenoh session lease (default {default('lease_ms')}; zenoh's own is 10000)",
     )
     p.add_argument("--parent-pid", type=int, help="exit when this process is gone")
@@ -99,41 +128,44 @@ def parser() -> argparse.ArgumentParser:
 
 
 def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Settings:
-    """Settings from flags, falling back to the environment, then to defaults."""
+    """Settings from flags, falling back to the environment, then to the fields' defaults."""
     p = parser()
     args = p.parse_args(argv)
-    if args.max_held < 1:
-        p.error("--max-held must be >= 1")
+    given = {name: getattr(args, name) for name in TUNING if getattr(args, name) is not None}
     ttl = args.worker_ttl_s
-    if ttl is None:
+    if ttl is None and "AISLESIGHT_WORKER_TTL_S" in env:
         try:
-            ttl = float(env.get("AISLESIGHT_WORKER_TTL_S", str(default("worker_ttl_s"))))
+            ttl = float(env["AISLESIGHT_WORKER_TTL_S"])
         except ValueError:
             p.error("AISLESIGHT_WORKER_TTL_S must be a number of seconds")
-    if not ttl > 0:
-        p.error("--worker-ttl-s must be > 0")
-    if args.lease_ms < 500:
-        p.error("--lease-ms must be >= 500")
-    if args.handover_grace_s < 0 or args.handover_poses < 1:
-        p.error("--handover-grace-s must be >= 0 and --handover-poses >= 1")
+    if ttl is not None:
+        given["worker_ttl_s"] = ttl
     try:
         layout_id = None if args.layout_id is None else check_layout_id(args.layout_id)
         config_file = zenoh_config(args.zenoh_config, env)
+        settings = Settings(
+            connect=connect_endpoints(args.zenoh_connect, env),
+            keys=key_space(args.site, env),
+            instance=check_id(args.instance or default_instance(), "instance"),
+            layout_id=layout_id,
+            pool=check_id(args.pool or pool_name(layout_id), "pool"),
+            parent_pid=args.parent_pid,
+            zenoh_config=config_file,
+            **given,
+        )
     except ValueError as exc:
         p.error(str(exc))
-    return Settings(
-        connect=connect_endpoints(args.zenoh_connect, env),
-        keys=key_space(args.site, env),
-        instance=check_id(args.instance or default_instance(), "instance"),
-        layout_id=layout_id,
-        pool=check_id(args.pool or pool_name(layout_id), "pool"),
-        max_held=args.max_held,
-        fetch_timeout_s=args.fetch_timeout_s,
-        stats_period_s=args.stats_period_s,
-        worker_ttl_s=ttl,
-        handover_grace_s=args.handover_grace_s,
-        handover_poses=args.handover_poses,
-        lease_ms=args.lease_ms,
-        parent_pid=args.parent_pid,
-        zenoh_config=config_file,
-    )
+    check(p, settings)
+    return settings
+
+
+def check(p: argparse.ArgumentParser, s: Settings) -> None:
+    """Refuse settings out of range (exits through ``p.error``)."""
+    if s.max_held < 1:
+        p.error("--max-held must be >= 1")
+    if not s.worker_ttl_s > 0:
+        p.error("--worker-ttl-s must be > 0")
+    if s.lease_ms < 500:
+        p.error("--lease-ms must be >= 500")
+    if s.handover_grace_s < 0 or s.handover_poses < 1:
+        p.error("--handover-grace-s must be >= 0 and --handover-poses >= 1")

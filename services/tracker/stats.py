@@ -24,6 +24,21 @@ REJECTION_CODES = (
 )
 """Every code of a pose rejection (``Rejection.code``); each has a ``rejected_<code>`` counter."""
 
+CHANNELS = (
+    "poses",
+    "members",
+    "pinned",
+    "active",
+    "status",
+    "expired",
+    "handovers",
+    "alive",
+    "queries",
+    "intents",
+)
+"""The tracker's subscriber and queryable channels, by name: each has a ``channel_depth_<name>``
+gauge and a ``channel_full_<name>`` counter."""
+
 COUNTERS = (
     "poses_received",
     "poses_handled",
@@ -33,6 +48,7 @@ COUNTERS = (
     "poses_for_other_pools",
     "held_poses_already_seen",
     "dropped_backlog",
+    "dropped_handover_poses",
     "intents_published",
     "workers_resumed",
     "workers_resumed_from_handover",
@@ -51,6 +67,7 @@ COUNTERS = (
     "stalls",
     "internal_errors",
     *(f"rejected_{code}" for code in REJECTION_CODES),
+    *(f"channel_full_{name}" for name in CHANNELS),
 )
 """Cumulative counters, since the process started."""
 
@@ -61,6 +78,7 @@ GAUGES = (
     "acquiring_now",
     "trackers_live",
     "fetch_failures",
+    *(f"channel_depth_{name}" for name in CHANNELS),
 )
 """Values published with the counters that describe the present (``fetch_failures`` is
 cumulative too, counted by the fetch thread)."""

@@ -4,9 +4,10 @@ from services.tracker.membership import Membership, owner, weight
 
 
 def test_weights_are_stable_across_processes() -> None:
-    # a fixed value: every tracker process must compute the same owner
-    assert weight("t1", "w1") == weight("t1", "w1")
-    assert weight("t1", "w1") != weight("t2", "w1")
+    # pinned values (BLAKE2b-64 of "t1\0w1", "t2\0w1"): every tracker process, on every
+    # machine and Python version, must compute the same owner (not Python's salted ``hash``)
+    assert weight("t1", "w1") == 16778897810300048139
+    assert weight("t2", "w1") == 7535624640991820928
     assert weight("a", "bc") != weight("ab", "c")  # the separator matters
 
 

@@ -1,13 +1,14 @@
-"""The tracker's logic without a router: a recording stand-in for the zenoh session and an
-injected clock."""
+"""The tracker's logic without a router: its handlers return what to publish, the time comes
+from an injected clock."""
 
 from __future__ import annotations
 
 import json
 from typing import Any
 
-from services.tracker.app import TrackerService
 from services.tracker.fetcher import Fetched
+from services.tracker.outgoing import Outgoing
+from services.tracker.service import Tracker
 from services.tracker.settings import load_settings
 from shared.core.intent import IntentModel, advance, new_track
 from shared.core.motion import Pose
@@ -22,35 +23,6 @@ MODEL = IntentModel(LAY, build_policy(LAY, ModelParams()))
 POSES = [Pose(0.0, 0.5, 2.5, 0.0), Pose(1.0, 1.5, 2.5, 0.0), Pose(2.0, 2.5, 2.5, 0.0)]
 
 
-class Recorder:
-    """What the tracker puts, and the tokens it declares (a zenoh session's surface)."""
-
-    def __init__(self) -> None:
-        self.puts: list[tuple[str, dict[str, Any]]] = []
-        self.tokens: set[str] = set()
-
-    def put(self, key: str, body: bytes, **_: object) -> None:
-        self.puts.append((key, json.loads(body)))
-
-    def liveliness(self) -> Recorder:
-        return self
-
-    def declare_token(self, key: str) -> Token:
-        self.tokens.add(key)
-        return Token(self, key)
-
-    def on(self, suffix: str) -> list[dict[str, Any]]:
-        return [body for key, body in self.puts if key.endswith(suffix)]
-
-
-class Token:
-    def __init__(self, owner: Recorder, key: str) -> None:
-        self.owner, self.key = owner, key
-
-    def undeclare(self) -> None:
-        self.owner.tokens.discard(self.key)
-
-
 class Clock:
     def __init__(self, now: float) -> None:
         self.now = now
@@ -59,50 +31,87 @@ class Clock:
         return self.now
 
 
-def tracker(clock: Clock) -> tuple[TrackerService, Recorder]:
-    session = Recorder()
-    settings = load_settings(["--instance", "u1", "--worker-ttl-s", "5"], {})
-    svc = TrackerService(session, settings, clock=clock)  # type: ignore[arg-type]
-    svc.follow("L")
-    svc.on_fetched(Fetched("L", "key-1", MODEL))
-    return svc, session
+class Wants:
+    """The fetch thread's surface: what the tracker asked it for."""
+
+    def __init__(self) -> None:
+        self.layouts: list[str] = []
+        self.active: list[bool] = []
+
+    def want_active(self, wanted: bool = True) -> None:
+        self.active.append(wanted)
+
+    def want(self, layout_id: str) -> None:
+        self.layouts.append(layout_id)
 
 
-def feed(svc: TrackerService, worker: str, pose: Pose) -> None:
+class Token:
+    def __init__(self, tokens: set[str], key: str) -> None:
+        self.tokens, self.key = tokens, key
+        tokens.add(key)
+
+    def undeclare(self) -> None:
+        self.tokens.discard(self.key)
+
+
+def on(out: list[Outgoing], suffix: str) -> list[dict[str, Any]]:
+    return [json.loads(o.body) for o in out if o.key.endswith(suffix)]
+
+
+def tracker(clock: Clock, *flags: str) -> Tracker:
+    settings = load_settings(["--instance", "u1", "--worker-ttl-s", "5", *flags], {})
+    t = Tracker(settings, Wants(), clock)
+    t.prefill_started()
+    t.on_prefill_done()
+    t.follow("L")
+    t.on_fetched(Fetched("L", "key-1", MODEL))
+    return t
+
+
+def pose_bytes(pose: Pose) -> bytes:
     body = PoseSample(t_s=pose.t_s, x_m=pose.x_m, y_m=pose.y_m, heading_rad=pose.heading_rad)
-    svc.handle(worker, svc.keys.worker_pose(worker), encode(body), 0.0)
+    return encode(body)
+
+
+def feed(t: Tracker, worker: str, pose: Pose) -> list[Outgoing]:
+    return t.on_pose(t.keys.worker_pose(worker), True, pose_bytes(pose), 0.0)
 
 
 def test_a_worker_gets_replays_estimates_then_expires_on_the_injected_clock() -> None:
     clock = Clock(100.0)
-    svc, session = tracker(clock)
+    t = tracker(clock)
+    out: list[Outgoing] = []
     for pose in POSES:
-        feed(svc, "w1", pose)
+        out += feed(t, "w1", pose)
     track, want = new_track(MODEL), []
     for pose in POSES:
         track, estimates, _ = advance(MODEL, track, pose)
         want += [estimate_record(MODEL, e) for e in estimates]
-    got = session.on("workers/w1/intent")
+    got = on(out, "workers/w1/intent")
     assert [g["seq"] for g in got] == list(range(1, len(want) + 1)) and want
     assert [{k: g[k] for k in w} for g, w in zip(got, want, strict=True)] == want
-    assert svc.declare_tokens(8) and session.tokens == {"aislesight/workers/w1/tracked/u1"}
+    assert all(o.tagged and o.t0 == 0.0 for o in out)
+    tokens: set[str] = set()
+    t.workers.declare_tokens(8, lambda w: Token(tokens, t.keys.worker_tracked(w, "u1")))
+    assert tokens == {"aislesight/workers/w1/tracked/u1"}
     clock.now += 4.0
-    svc.sweep(clock.now)
-    assert not session.on("workers/w1/expired")
+    assert not on(t.sweep(clock.now), "workers/w1/expired")
     clock.now += 2.0
-    svc.sweep(clock.now)
-    (expired,) = session.on("workers/w1/expired")
+    (expired,) = on(t.sweep(clock.now), "workers/w1/expired")
     assert (expired["reason"], expired["last_seq"], expired["idle_s"]) == (
         "timeout",
         len(want),
         6.0,
     )
-    assert not session.tokens and "w1" not in svc.tracks
+    assert not tokens and not t.workers.is_tracked("w1")
 
 
 def test_a_bad_pose_is_rejected_and_the_track_kept() -> None:
-    svc, session = tracker(Clock(0.0))
-    feed(svc, "w2", POSES[0])
-    feed(svc, "w2", Pose(1.0, 100.0, 2.5, 0.0))
-    (rejected,) = session.on("workers/w2/rejected")
-    assert rejected["code"] == "off_map" and svc.tracks["w2"].motion.last_t_s == 0.0
+    t = tracker(Clock(0.0))
+    feed(t, "w2", POSES[0])
+    out = feed(t, "w2", Pose(1.0, 100.0, 2.5, 0.0))
+    (rejected,) = on(out, "workers/w2/rejected")
+    assert rejected["code"] == "off_map" and not out[0].tagged
+    slot = t.workers.slot("w2")
+    assert slot is not None and slot.track.motion.last_t_s == 0.0
+    assert t.counters["rejected_off_map"] == 1

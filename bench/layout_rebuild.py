@@ -144,11 +144,15 @@ def ready(session: zenoh.Session, key: str | None = None) -> PolicyStatus | None
     return None
 
 
-def tracker_counter(session: zenoh.Session, name: str) -> int:
-    for reply in session.get(KEYS.service_stats("tracker", "bench-t0"), timeout=2.0):
-        if reply.ok is not None:
-            return int(json.loads(reply.ok.payload.to_bytes())["counters"].get(name, 0))
-    return -1
+class TrackerStats:
+    """The tracker's latest published counters."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.latest: dict[str, int] = {}
+        self.sub = session.declare_subscriber(KEYS.service_stats("tracker", "bench-t0"), self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        self.latest = dict(json.loads(sample.payload.to_bytes())["counters"])
 
 
 def one_run(old: Layout, new: Layout, cold: bool) -> dict[str, Any]:
@@ -180,6 +184,7 @@ def one_run(old: Layout, new: Layout, cold: bool) -> dict[str, Any]:
         wait_for("the first tables", lambda: ready(session))
         a2, a, b = walk_cells(old, new)
         intents = Intents(session)
+        stats = TrackerStats(session)
         walker = Walker(session, old)
         walker.cells = (a2, a)
         walker.thread.start()
@@ -205,6 +210,7 @@ def one_run(old: Layout, new: Layout, cold: bool) -> dict[str, Any]:
         t1, first = wait_for("the first estimate on the new layout", on_new)
         walker.stop.set()
         status = wait_for("the new tables' status", lambda: ready(session, key))
+        carried = wait_for("tracks_carried", lambda: stats.latest.get("tracks_carried"), 5.0)
         return {
             "cold_rebuilds": cold,
             "put_to_estimate_s": t1 - t0,
@@ -212,7 +218,7 @@ def one_run(old: Layout, new: Layout, cold: bool) -> dict[str, Any]:
             "message": status.message,
             "step_before": before[-1][1]["step"],
             "step_on_new": first["step"],
-            "tracks_carried": tracker_counter(session, "tracks_carried"),
+            "tracks_carried": carried,
         }
     finally:
         session.close()  # type: ignore[no-untyped-call]

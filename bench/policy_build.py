@@ -3,12 +3,16 @@
     .venv/bin/python bench/policy_build.py            # all cases
     .venv/bin/python bench/policy_build.py --quick    # paper map and one warehouse only
     .venv/bin/python bench/policy_build.py --quick --connectivity 8   # also 8-connected builds
+    .venv/bin/python bench/policy_build.py --no-rebuild   # without the end-to-end rebuild
 
 Each case runs in a fresh process, so its peak memory is its own. Printed per case: states,
 goals, cold seconds, incremental seconds (one rack block moved), peak MB, table bytes; then two
 ratios measured in the same run: against the straightforward reference implementation on the
 paper map, and the value-iteration sweep against pymdptoolbox's ``ValueIteration`` on the
-identical MDP; then the fitted growth exponents of the cold build in free cells and in goals.
+identical MDP; then the fitted growth exponents of the cold build in free cells and in goals;
+then the cache hit through ``aislesight policy build`` (the whole command); then
+``bench/layout_rebuild.py`` (a rack moved on the running system: put the changed layout -> the
+tracker's first estimate on it, incremental against cold rebuilds in the same run).
 With ``--connectivity 8`` every warehouse case is also built with diagonal moves
 (``ModelParams.connectivity = 8``), and the 8-connected cold and incremental times are printed
 as ratios against the 4-connected ones of the same run.
@@ -248,6 +252,28 @@ def spawn(spec: dict[str, object]) -> dict[str, object]:
     return dict(json.loads(res.stdout.strip().splitlines()[-1]))
 
 
+def cache_hit_s(runs: int = 5) -> float:
+    """Median wall seconds of ``aislesight policy build`` on warehouse-10-20-10-2-1 with 10 goals
+    when its tables are already in the cache directory (the whole command: start-up, imports,
+    load and check of the file)."""
+    from shared.layout_file import save_layout
+
+    lay = warehouse(WAREHOUSES[0], 10)
+    assert lay is not None
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "layout.json"
+        save_layout(lay, path)
+        cmd = [sys.executable, "-m", "services.cli", "policy", "build", str(path)]
+        cmd += ["--cache-dir", str(Path(tmp) / "cache"), "--no-progress"]
+        subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)  # the miss: builds
+        times = []
+        for _ in range(runs):
+            start = time.perf_counter()
+            subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
+            times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
 def exponent(xs: list[float], ys: list[float]) -> float:
     return float(np.polyfit(np.log(xs), np.log(ys), 1)[0])
 
@@ -257,6 +283,9 @@ def main() -> None:
     parser.add_argument("--case", help=argparse.SUPPRESS)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--connectivity", type=int, choices=(4, 8), default=4)
+    parser.add_argument(
+        "--no-rebuild", action="store_true", help="skip bench/layout_rebuild.py (end to end)"
+    )
     args = parser.parse_args()
     if args.case:
         print(json.dumps(run_case(json.loads(args.case))))
@@ -266,6 +295,7 @@ def main() -> None:
     specs += [{"map": m, "goals": 10, "incremental": True} for m in maps]
     if not args.quick:
         specs += [{"map": WAREHOUSES[3], "goals": 20, "incremental": True}]
+        specs += [{"map": WAREHOUSES[3], "goals": 50, "incremental": False}]
         specs += [{"map": WAREHOUSES[0], "goals": g, "incremental": False} for g in (1, 5, 20)]
     if args.connectivity == 8:
         specs += [{**s, "connectivity": 8} for s in specs if s["map"] != "paper"]
@@ -319,6 +349,12 @@ def main() -> None:
         k = exponent([float(r["goals"]) for r in by_goals], [float(r["cold_s"]) for r in by_goals])
         goals = ", ".join(str(r["goals"]) for r in by_goals)
         print(f"cold build ~ goals^{k:.2f} on {WAREHOUSES[0]} (goals {goals})")
+    print(f"cache hit through aislesight policy build, {WAREHOUSES[0]}, 10 goals: "
+          f"{cache_hit_s():.2f} s (median of 5)")  # fmt: skip
+    if not args.no_rebuild:  # a rack moved on the running system, end to end
+        sys.stdout.flush()
+        rebuild = [sys.executable, str(ROOT / "bench" / "layout_rebuild.py")]
+        subprocess.run(rebuild + (["--repeats", "1"] if args.quick else []), check=False)
 
 
 if __name__ == "__main__":

@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import json
 import signal
+import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -73,16 +74,21 @@ class Stack:
         return self.procs["router"]
 
     def start_cache(
-        self, name: str = "cache", cache_dir: Path | None = None, layout: Path | None = LAYOUT
+        self,
+        name: str = "cache",
+        cache_dir: Path | None = None,
+        layout: Path | None = LAYOUT,
+        wrapper: Sequence[str] = (),
     ) -> Proc:
         """Policy cache ``name`` on ``cache_dir`` (default ``base/cache``), registering and
-        activating ``layout`` (none: only what the directory holds)."""
+        activating ``layout`` (none: only what the directory holds), its command line after
+        ``wrapper`` (e.g. ``prlimit --fsize=N``)."""
         folder = cache_dir or self.base / "cache"
         flags = ["--layout", str(layout)] if layout is not None else []
-        self.procs[name] = start_service(
-            "services.policy_cache", self.endpoint, self.log_dir, "--cache-dir", str(folder),
-            "--stats-period-s", "0.5", "--instance", name, *flags,
-        )  # fmt: skip
+        args = [*wrapper, sys.executable, "-m", "services.policy_cache",
+                "--zenoh-connect", self.endpoint, "--cache-dir", str(folder),
+                "--stats-period-s", "0.5", "--instance", name, *flags]  # fmt: skip
+        self.procs[name] = Proc("policy_cache", args, self.log_dir)
         return self.procs[name]
 
     def start_tracker(self, instance: str, *extra: str) -> Proc:

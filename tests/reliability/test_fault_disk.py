@@ -4,7 +4,10 @@ tables it already has are still served and the tracker keeps tracking; once spac
 same layout registers and builds.
 
 The directory is a small tmpfs mounted by the test (and remounted read-only); where no tmpfs
-can be mounted (not root) the test skips and says so.
+can be mounted (not root) that test skips and says so. A second test needs no privilege: the
+policy cache runs under a file-size limit (``RLIMIT_FSIZE`` through ``prlimit``), so the
+tables of a larger layout cannot be written: the build fails with the cause and the tables
+already held are still served.
 """
 
 from __future__ import annotations
@@ -143,3 +146,24 @@ def test_a_full_then_read_only_cache_directory(tmp_path: Path, small_fs: Path) -
         wait_until("full-1 built once space is back", lambda: ready_status(st.s, K, "full-1"))
         status = ready_status(st.s, K, "full-1")
         assert isinstance(status, PolicyStatus) and status.state == "ready"
+
+
+@pytest.mark.skipif(shutil.which("prlimit") is None, reason="prlimit (util-linux) is not installed")
+def test_a_file_size_limit_fails_the_build_clearly(tmp_path: Path) -> None:
+    with stack(tmp_path) as st:
+        # the paper tables (about 70 kB) fit under 128 kB; those of a 40 x 40 open floor do not
+        st.start_cache("pc", tmp_path / "cache", wrapper=["prlimit", "--fsize=131072"])
+        wait_until("the tables", lambda: ready_status(st.s, K, LAYOUT_ID), timeout_s=60)
+        statuses = Collector(st.s, K.all_policy_status())
+        big = SMALL | {"name": "big-1", "grid": ["." * 40] * 40}
+        st.s.put(K.layout("big-1"), json.dumps(big).encode())
+        failed = wait_until(
+            "big-1's failed build",
+            lambda: [s for s in statuses.items(K.policy_status("big-1")) if s["state"] == "failed"],
+            timeout_s=60,
+        )
+        print(f"big-1: failed build: {failed[-1]['message']}")
+        assert "File too large" in failed[-1]["message"]
+        assert not list((tmp_path / "cache").glob(".*.aislpol.*")), "a temporary file was left"
+        still_serving(st)
+        assert st.procs["pc"].popen.poll() is None

@@ -46,7 +46,8 @@ def zenoh_config_path(flag: Path | str | None, env: Mapping[str, str]) -> Path |
     try:
         zenoh.Config.from_file(str(path))
     except zenoh.ZError as exc:
-        raise ValueError(f"zenoh configuration {path}: {exc}") from None
+        reason = " ".join(str(exc).split())  # zenoh's messages span lines
+        raise ValueError(f"zenoh configuration {path}: {reason}") from None
     return path
 
 

@@ -215,11 +215,24 @@ def parse_layout_json(text: str, source: str = "<layout>") -> LoadedLayout:
 def load_layout(path: str | Path) -> LoadedLayout:
     """Read a layout JSON file."""
     p = Path(path)
+    return parse_layout_json(read_layout_text(p), str(p))
+
+
+def read_layout_text(path: str | Path) -> str:
+    """A layout file's text; errors name the file (and the line of a byte that is not UTF-8)."""
+    p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        data = p.read_bytes()
     except OSError as exc:
         raise LayoutFileError(f"{p}: cannot read layout file: {exc.strerror or exc}") from None
-    return parse_layout_json(text, str(p))
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise LayoutFileError(
+            f"{p}:{line}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})"
+        ) from None
+    return text
 
 
 def save_layout(layout: Layout, path: str | Path, model: ModelSection | None = None) -> None:

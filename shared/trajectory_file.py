@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from shared.core.motion import Pose
 
@@ -57,14 +59,18 @@ def iter_trajectory(path: str | Path) -> Iterator[TrajectoryRow]:
     p = Path(path)
     source = str(p)
     try:
-        handle = p.open(newline="", encoding="utf-8")
+        handle = p.open(newline="", encoding="utf-8", errors="surrogateescape")
     except OSError as exc:
         raise TrajectoryFileError(
             f"{source}: cannot read trajectory file: {exc.strerror or exc}"
         ) from None
     with handle:
-        reader = csv.DictReader(handle)
-        header = [h.strip() for h in (reader.fieldnames or [])]
+        reader = csv.DictReader(_utf8_lines(source, handle))
+        try:
+            fieldnames = reader.fieldnames
+        except csv.Error as exc:
+            raise TrajectoryFileError(f"{source}:1: not CSV: {exc}") from None
+        header = [h.strip() for h in (fieldnames or [])]
         reader.fieldnames = header
         missing = [c for c in REQUIRED if c not in header]
         if missing:
@@ -73,7 +79,7 @@ def iter_trajectory(path: str | Path) -> Iterator[TrajectoryRow]:
                 f"(need t_s,x_m,y_m[,heading_rad][,worker])"
             )
         has_worker = "worker" in header
-        for record in reader:
+        for record in _records(source, reader):
             line = reader.line_num
             if None in record:
                 raise TrajectoryFileError(f"{source}:{line}: more fields than the header has")
@@ -88,6 +94,38 @@ def iter_trajectory(path: str | Path) -> Iterator[TrajectoryRow]:
             yield TrajectoryRow(line=line, worker=worker, pose=Pose(t, x, y, h))
 
 
+def _utf8_lines(source: str, handle: Iterator[str]) -> Iterator[str]:
+    """The lines of a file opened with ``errors="surrogateescape"``; raises
+    :class:`TrajectoryFileError` naming the first line that is not UTF-8, or the last line
+    when it has no line break (a file cut short)."""
+    for number, line in enumerate(handle, 1):
+        if _UNDECODABLE.search(line):
+            raise TrajectoryFileError(f"{source}:{number}: not UTF-8 text")
+        if not line.endswith("\n"):
+            raise TrajectoryFileError(
+                f"{source}:{number}: the last line has no line break (a truncated file?)"
+            )
+        yield line
+
+
+_UNDECODABLE = re.compile("[\udc80-\udcff]")
+"""What ``surrogateescape`` turns bytes that are not UTF-8 into."""
+
+
+def _records(source: str, reader: csv.DictReader[str]) -> Iterator[dict[str | Any, str | Any]]:
+    """The reader's records; a line the csv module refuses (a field over its size limit) is a
+    :class:`TrajectoryFileError` naming the line."""
+    rows = iter(reader)
+    while True:
+        try:
+            record = next(rows)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            raise TrajectoryFileError(f"{source}:{reader.line_num}: not CSV: {exc}") from None
+        yield record
+
+
 def read_trajectory(path: str | Path) -> list[TrajectoryRow]:
     """Read every row of a trajectory file."""
     return list(iter_trajectory(path))
@@ -95,6 +133,6 @@ def read_trajectory(path: str | Path) -> list[TrajectoryRow]:
 
 def has_worker_column(path: str | Path) -> bool:
     """True when the file's header names a ``worker`` column."""
-    with Path(path).open(newline="", encoding="utf-8") as handle:
+    with Path(path).open(newline="", encoding="utf-8", errors="surrogateescape") as handle:
         header = next(csv.reader(handle), [])
     return "worker" in (h.strip() for h in header)

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any, TextIO
 
+from services.cli.output import one_line, write_atomically
 from shared.core.generator import warehouse_layout
 from shared.core.layout import Layout
 from shared.importers import DEFAULT_FREE_FRACTION, GoalSnap, LayoutImportError, import_layout
@@ -96,7 +97,8 @@ def _snap_warning(snap: GoalSnap) -> str:
 
 def _write(prog: str, layout: Layout, path: Path, out: TextIO, profile: str) -> int:
     try:
-        save_layout(layout, path, ModelSection(profile=profile))  # type: ignore[arg-type]
+        model = ModelSection(profile=profile)  # type: ignore[arg-type]
+        write_atomically(path, lambda tmp: save_layout(layout, tmp, model))
     except OSError as exc:
         print(f"{prog}: {path}: cannot write layout: {exc.strerror or exc}", file=sys.stderr)
         return 2
@@ -119,7 +121,7 @@ def run_import(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
             free_fraction=args.free_fraction,
         )
     except LayoutImportError as exc:
-        print(f"{IMPORT_PROG}: {exc}", file=sys.stderr)
+        print(f"{IMPORT_PROG}: {one_line(exc)}", file=sys.stderr)
         return 2
     for snap in result.snaps:
         print(_snap_warning(snap), file=sys.stderr)

@@ -9,7 +9,10 @@ comments), are held as ``SecretStr`` and never logged or shown.
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import sys
+import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any
@@ -127,7 +130,12 @@ class GatewaySettings(BaseSettings):
         read = [k.get_secret_value() for k in self.read_api_keys]
         write = [k.get_secret_value() for k in self.write_api_keys]
         if self.api_keys_file is not None:
-            for n, line in enumerate(self.api_keys_file.read_text().splitlines(), 1):
+            lines = read_text_file(self.api_keys_file, "API keys file").splitlines()
+            if not any(line.split("#", 1)[0].strip() for line in lines):
+                raise ValueError(
+                    f"{self.api_keys_file}: no keys (one 'read KEY' or 'write KEY' a line)"
+                )
+            for n, line in enumerate(lines, 1):
                 parts = line.split("#", 1)[0].split()
                 if not parts:
                     continue
@@ -139,6 +147,43 @@ class GatewaySettings(BaseSettings):
         return tuple(k for k in read if k), tuple(k for k in write if k)
 
 
+def read_text_file(path: Path, what: str) -> str:
+    """A UTF-8 text file's contents.
+
+    Raises:
+        ValueError: it cannot be read, or is not UTF-8 (the message names the file and line).
+    """
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise ValueError(f"{path}:{line}: {what} is not UTF-8 text") from None
+
+
+def check_settings_file(path: Path, kind: str) -> None:
+    """Raise ``ValueError`` naming the file and line unless it is a JSON object or a TOML
+    table (``kind``: ``json_file`` or ``toml_file``)."""
+    text = read_text_file(path, "settings file")
+    if kind == "toml_file":
+        try:
+            tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        return
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}:{exc.lineno}:{exc.colno}: not valid JSON: {exc.msg}") from None
+    except RecursionError:
+        raise ValueError(f"{path}: not valid JSON: nested too deeply") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}:1: settings must be a JSON object, got {type(doc).__name__}")
+
+
 def with_config_file(path: Path | None) -> type[GatewaySettings]:
     """The settings class reading ``path`` (JSON or TOML, by suffix) below the environment."""
     if path is None:
@@ -146,6 +191,7 @@ def with_config_file(path: Path | None) -> type[GatewaySettings]:
     kind = "toml_file" if path.suffix.lower() == ".toml" else "json_file"
     if not path.is_file():
         raise ValueError(f"settings file {path} does not exist")
+    check_settings_file(path, kind)
 
     config: dict[str, Any] = {**GatewaySettings.model_config, kind: path}
 
@@ -212,7 +258,8 @@ def load_settings(argv: Sequence[str] | None = None) -> GatewaySettings:
         settings = with_config_file(None if config is None else Path(config))(**flags)
         settings.api_keys()
     except (ValidationError, ValueError, OSError) as exc:
-        p.error(_one_line(exc))
+        print(f"{p.prog}: error: {_one_line(exc)}", file=sys.stderr)
+        raise SystemExit(2) from None
     return settings
 
 
@@ -221,4 +268,4 @@ def _one_line(exc: Exception) -> str:
         return "; ".join(
             f"{'.'.join(str(p) for p in e['loc']) or 'settings'}: {e['msg']}" for e in exc.errors()
         )
-    return str(exc)
+    return " ".join(str(exc).split())

@@ -42,7 +42,7 @@ from services.session import open_session
 from shared.core.mdp import Progress
 from shared.core.policy import PolicyTables
 from shared.keys import ACTIVE
-from shared.layout_file import LayoutFileError, parse_layout_json
+from shared.layout_file import LayoutFileError, parse_layout_json, read_layout_text
 from shared.policy_store import PolicyCache, PolicyStoreError, load_tables
 from shared.wire import (
     ActiveLayout,
@@ -522,7 +522,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_logging()
     for path in settings.layout_files:
         try:
-            text = path.read_text(encoding="utf-8")
+            text = read_layout_text(path)
             parse_registration(parse_layout_name(text, str(path)), text)
         except (OSError, ValueError) as exc:
             print(f"policy_cache: {exc}", file=sys.stderr)

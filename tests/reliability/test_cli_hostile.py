@@ -1,0 +1,170 @@
+"""Every command of ``aislesight`` that reads a file, given a missing, empty, truncated, binary
+or wrong-format one: exit status 2, one line on stderr naming the file (and the line, where the
+format has lines), and no output written, not even in part. The commands run as real
+processes."""
+
+from __future__ import annotations
+
+import json
+import random
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from services.cli.output import write_atomically
+from tests.integration.support import LAYOUT, ROOT, TRAJECTORY, child_env, free_port
+
+KINDS = ("missing", "empty", "truncated", "binary", "wrong_format")
+MAP = "type octile\nheight 3\nwidth 4\nmap\n....\n.@@.\n....\n"
+GOALS = "id,x_m,y_m\nn,1.5,2.5\ns,2.5,0.5\n"
+
+
+def bad_file(folder: Path, kind: str, good: str, suffix: str, other: str) -> Path:
+    """A file of ``kind`` standing in for one whose good content is ``good``."""
+    path = folder / f"{kind}{suffix}"
+    if kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "truncated":
+        path.write_text(good[: len(good) * 2 // 5])
+    elif kind == "binary":
+        data = random.Random(kind + suffix).randbytes(3000)
+        path.write_bytes(good.encode()[:40] + b"\n\xff\xfe\x00" + data)
+    elif kind == "wrong_format":
+        path.write_text(other)
+    return path
+
+
+def run(*args: str, timeout_s: float = 60) -> subprocess.CompletedProcess[str]:
+    """The command as a process; one that has not exited after ``timeout_s`` (it went on
+    to serve) is killed and reported with status ``None``."""
+    argv = [sys.executable, "-m", "services.cli", *args]
+    try:
+        return subprocess.run(
+            argv, cwd=ROOT, env=child_env(), capture_output=True, text=True, timeout=timeout_s
+        )
+    except subprocess.TimeoutExpired as exc:
+        err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else ""
+        return subprocess.CompletedProcess(argv, None, "", err)  # type: ignore[arg-type]
+
+
+def commands(folder: Path) -> dict[str, tuple[str, object]]:
+    """``name -> (good content, argv maker)`` of every command that reads a file; the maker
+    takes the file standing in for the good one."""
+    layout, trajectory = LAYOUT.read_text(), TRAJECTORY.read_text()
+    out = folder / "out"
+    router = f"tcp/127.0.0.1:{free_port()}"
+    (folder / "map.map").write_text(MAP)
+    (folder / "goals.csv").write_text(GOALS)
+    return {
+        "replay --layout": (layout, lambda f: ["replay", "--layout", f, "--trajectory",
+                                               str(TRAJECTORY), "--plot", str(out / "r.png")]),
+        "replay --trajectory": (trajectory, lambda f: ["replay", "--layout", str(LAYOUT),
+                                                        "--trajectory", f]),
+        "layout import MAP": (MAP, lambda f: ["layout", "import", f, "--goals",
+                                              str(folder / "goals.csv"), "-o",
+                                              str(out / "l.json")]),
+        "layout import --goals": (GOALS, lambda f: ["layout", "import", str(folder / "map.map"),
+                                                     "--goals", f, "-o", str(out / "l.json")]),
+        "policy build": (layout, lambda f: ["policy", "build", f, "--cache-dir", str(out / "c"),
+                                            "--no-progress"]),
+        "simulate --layout": (layout, lambda f: ["simulate", "--layout", f, "--zenoh-connect",
+                                                 router]),
+        "up --layout": (layout, lambda f: ["up", "--layout", f, "--no-demo", "--no-gateway",
+                                           "--zenoh-listen", router, "--cache-dir",
+                                           str(out / "u")]),
+        "policy-cache --layout": (layout, lambda f: ["policy-cache", "--layout", f,
+                                                     "--zenoh-connect", router]),
+        "gateway --config": ('{"history": 8}', lambda f: ["gateway", "--config", f,
+                                                         "--zenoh-connect", router]),
+        "gateway --api-keys-file": ("write k1\nread k2\n", lambda f: [
+            "gateway", "--api-keys-file", f, "--zenoh-connect", router]),
+        "router --zenoh-config": ('{"mode": "router"}', lambda f: [
+            "router", "--zenoh-config", f, "--zenoh-listen", router]),
+    }  # fmt: skip
+
+
+SUFFIX = {
+    "replay --layout": (".json", "t_s,x_m,y_m\n0,1,1\n"),
+    "replay --trajectory": (".csv", '{"t_s": 1}'),
+    "layout import MAP": (".map", "id,x_m,y_m\n"),
+    "layout import --goals": (".csv", '{"goals": []}'),
+    "policy build": (".json", "type octile\n"),
+    "simulate --layout": (".json", "[1, 2]"),
+    "up --layout": (".json", '{"grid": 3}'),
+    "policy-cache --layout": (".json", "<layout/>"),
+    "gateway --config": (".json", "[1]"),
+    "gateway --api-keys-file": ("", '{"write": "k1"}'),
+    "router --zenoh-config": (".json5", "mode = router"),
+}
+"""Each file's suffix and a file of another format standing in for it."""
+
+LINED = {
+    "replay --layout", "replay --trajectory", "policy build", "simulate --layout",
+    "up --layout", "policy-cache --layout", "gateway --config", "layout import MAP",
+}  # fmt: skip
+"""Commands whose loader names the line of a truncated or binary file."""
+
+
+def test_every_command_refuses_every_bad_file_in_one_line(tmp_path: Path) -> None:
+    cmds = commands(tmp_path)
+    assert set(cmds) == set(SUFFIX)
+    cases = []
+    for name, (good, make) in cmds.items():
+        suffix, other = SUFFIX[name]
+        folder = tmp_path / name.replace(" ", "_")
+        folder.mkdir()
+        for kind in KINDS:
+            path = bad_file(folder, kind, good, suffix, other)
+            cases.append((name, kind, path, make(str(path))))  # type: ignore[operator]
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(lambda c: run(*c[3], timeout_s=30), cases))
+    failures = []
+    for (name, kind, path, _), res in zip(cases, results, strict=True):
+        lines = res.stderr.strip().splitlines()
+        problem = None
+        if res.returncode != 2:
+            problem = f"exit {res.returncode}"
+        elif len(lines) != 1:
+            problem = f"{len(lines)} lines"
+        elif str(path) not in lines[0]:
+            problem = "the file is not named"
+        elif kind in ("truncated", "binary") and name in LINED and f"{path}:" not in lines[0]:
+            problem = "the line is not named"
+        if problem:
+            failures.append(f"{name} ({kind}): {problem}: {res.stderr[-600:]!r}")
+    assert not failures, "\n".join(failures)
+    out = tmp_path / "out"
+    assert not out.exists() or not any(out.rglob("*")), list(out.rglob("*"))
+
+
+def test_a_layout_is_written_whole_or_not_at_all(tmp_path: Path) -> None:
+    target = tmp_path / "l.json"
+    target.write_text("the previous layout")
+
+    def half_then_fail(tmp: Path) -> None:
+        tmp.write_text('{"name": "half')
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError, match="No space"):
+        write_atomically(target, half_then_fail)
+    assert target.read_text() == "the previous layout"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.json"]
+
+    res = run("layout", "generate", "--blocks", "2", "2", "--border", "1", "1", "--goals",
+              "2", "-o", str(target))  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert json.loads(target.read_text())["goals"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.json"]
+
+
+def test_an_unwritable_output_is_one_line_and_leaves_nothing(tmp_path: Path) -> None:
+    (tmp_path / "map.map").write_text(MAP)
+    (tmp_path / "goals.csv").write_text(GOALS)
+    out = tmp_path / "no-such-dir" / "l.json"
+    res = run("layout", "import", str(tmp_path / "map.map"), "--goals",
+              str(tmp_path / "goals.csv"), "-o", str(out))  # fmt: skip
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert str(out) in res.stderr and not out.parent.exists()

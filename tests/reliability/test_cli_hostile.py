@@ -1,10 +1,12 @@
 """Every command of ``aislesight`` that reads a file, given a missing, empty, truncated, binary
 or wrong-format one: exit status 2, one line on stderr naming the file (and the line, where the
-format has lines), and no output written, not even in part. The commands run as real
-processes."""
+format has lines), and no output written, not even in part. The services' commands run as
+real processes, the others in this one (as fast, under the same ``main``)."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import random
 import subprocess
@@ -14,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from services.cli.main import main
 from services.cli.output import write_atomically
 from tests.integration.support import LAYOUT, ROOT, TRAJECTORY, child_env, free_port
 
@@ -48,6 +51,22 @@ def run(*args: str, timeout_s: float = 60) -> subprocess.CompletedProcess[str]:
     except subprocess.TimeoutExpired as exc:
         err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else ""
         return subprocess.CompletedProcess(argv, None, "", err)  # type: ignore[arg-type]
+
+
+def run_here(argv: list[str]) -> subprocess.CompletedProcess[str]:
+    """The command run in this process (``aislesight``'s ``main``), stderr captured."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(argv)
+    return subprocess.CompletedProcess(argv, code, "", err.getvalue())
+
+
+IN_PROCESS = {
+    "replay --layout", "replay --trajectory", "layout import MAP", "layout import --goals",
+    "policy build",
+}  # fmt: skip
+"""Commands that never serve, run in this process (the others start a process each: they
+would go on serving if they accepted the file)."""
 
 
 def commands(folder: Path) -> dict[str, tuple[str, object]]:
@@ -119,8 +138,10 @@ def test_every_command_refuses_every_bad_file_in_one_line(tmp_path: Path) -> Non
         for kind in KINDS:
             path = bad_file(folder, kind, good, suffix, other)
             cases.append((name, kind, path, make(str(path))))  # type: ignore[operator]
-    with ThreadPoolExecutor(4) as pool:
-        results = list(pool.map(lambda c: run(*c[3], timeout_s=30), cases))
+    served = [c for c in cases if c[0] not in IN_PROCESS]
+    with ThreadPoolExecutor(2) as pool:
+        done = dict(zip(map(id, served), pool.map(lambda c: run(*c[3]), served), strict=True))
+    results = [done[id(c)] if id(c) in done else run_here(c[3]) for c in cases]
     failures = []
     for (name, kind, path, _), res in zip(cases, results, strict=True):
         lines = res.stderr.strip().splitlines()

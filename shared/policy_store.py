@@ -142,7 +142,8 @@ def _encode(tables: PolicyTables, key: str, params: ModelParams) -> list[bytes |
     return parts
 
 
-def _decode(data: bytes, source: str) -> tuple[PolicyTables, dict[str, Any]]:
+def _read(data: bytes, source: str) -> tuple[dict[str, Any], dict[str, npt.NDArray[Any]]]:
+    """The verified header and the stored arrays (views of ``data``, as stored)."""
     if len(data) < len(MAGIC) + 4 + 32 or data[: len(MAGIC)] != MAGIC:
         raise PolicyStoreError(f"{source}: not a policy file (bad magic or truncated)")
     body, digest = data[:-32], data[-32:]
@@ -157,6 +158,18 @@ def _decode(data: bytes, source: str) -> tuple[PolicyTables, dict[str, Any]]:
         for e in header["arrays"]:
             raw = blob[e["offset"] : e["offset"] + e["nbytes"]]
             arrays[e["name"]] = np.frombuffer(raw, dtype=e["dtype"]).reshape(e["shape"])
+    except (KeyError, ValueError, TypeError) as exc:
+        raise PolicyStoreError(f"{source}: malformed header: {exc}") from None
+    if header.get("format_version") != FORMAT_VERSION:
+        raise PolicyStoreError(
+            f"{source}: format version {header.get('format_version')} is not {FORMAT_VERSION}"
+        )
+    return header, arrays
+
+
+def _decode(data: bytes, source: str) -> tuple[PolicyTables, dict[str, Any]]:
+    header, arrays = _read(data, source)
+    try:
         shape = tuple(header["reachable_shape"])
         reachable = np.unpackbits(arrays["reachable"])[: int(np.prod(shape))].astype(bool)
         tables = PolicyTables(
@@ -172,6 +185,45 @@ def _decode(data: bytes, source: str) -> tuple[PolicyTables, dict[str, Any]]:
     except (KeyError, ValueError, TypeError) as exc:
         raise PolicyStoreError(f"{source}: malformed header: {exc}") from None
     return tables, header
+
+
+@dataclass(frozen=True)
+class Orientations:
+    """What an incremental rebuild reuses from stored tables (``shared.fast.incremental``).
+
+    Attributes:
+        goal_ids: Goal ids in hypothesis order (``G``).
+        theta_goal: ``(G, S)`` float64 average orientations, as built.
+        region_box: ``(G, C, 4)`` int16 shortest-path region boxes, or ``None`` when the file
+            has none (then no incremental rebuild can start from it).
+    """
+
+    goal_ids: tuple[str, ...]
+    theta_goal: npt.NDArray[np.float64]
+    region_box: npt.NDArray[np.int16] | None
+
+
+def load_orientations(path: str | Path, expect_key: str) -> Orientations:
+    """Read and verify a policy file (checksum, format, key) and return only what an
+    incremental rebuild reuses, without decoding the gains (on the largest maps those are
+    most of the file)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise PolicyStoreError(f"{p}: cannot read policy file: {exc.strerror or exc}") from None
+    header, arrays = _read(data, str(p))
+    if header.get("key") != expect_key:
+        raise PolicyStoreError(f"{p}: holds tables for key {header.get('key')}, not {expect_key}")
+    try:
+        box = arrays.get("region_box")
+        return Orientations(
+            goal_ids=tuple(header["goal_ids"]),
+            theta_goal=arrays["theta_goal"].astype(np.float64),
+            region_box=None if box is None else box.copy(),
+        )
+    except KeyError as exc:
+        raise PolicyStoreError(f"{p}: malformed header: {exc}") from None
 
 
 def as_stored(tables: PolicyTables, key: str, params: ModelParams) -> PolicyTables:
@@ -223,10 +275,6 @@ def loads_tables(
 ) -> PolicyTables:
     """Decode and verify policy-file bytes (checksum, format, and key when given)."""
     tables, header = _decode(data, source)
-    if header.get("format_version") != FORMAT_VERSION:
-        raise PolicyStoreError(
-            f"{source}: format version {header.get('format_version')} is not {FORMAT_VERSION}"
-        )
     if expect_key is not None and header.get("key") != expect_key:
         raise PolicyStoreError(
             f"{source}: holds tables for key {header.get('key')}, not {expect_key}"

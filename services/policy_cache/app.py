@@ -40,10 +40,9 @@ from services.policy_cache.settings import Settings, load_settings
 from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
 from shared.core.mdp import Progress
-from shared.core.policy import PolicyTables
 from shared.keys import ACTIVE
 from shared.layout_file import LayoutFileError, parse_layout_json, read_layout_text
-from shared.policy_store import PolicyCache, PolicyStoreError, load_tables
+from shared.policy_store import Orientations, PolicyCache, PolicyStoreError, load_orientations
 from shared.wire import (
     ActiveLayout,
     ErrorReply,
@@ -374,8 +373,9 @@ class PolicyCacheService:
         )
         self.publish_status(ready_status(reg.layout_id, ready))
 
-    def _seed_for(self, reg: Registered) -> tuple[Seed | None, PolicyTables | None]:
-        """The closest cached tables to rebuild ``reg`` from, loaded; ``(None, None)`` when
+    def _seed_for(self, reg: Registered) -> tuple[Seed | None, Orientations | None]:
+        """The closest cached tables to rebuild ``reg`` from, their orientations loaded (not
+        their gains); ``(None, None)`` when
         its own tables are on disk, when none is close enough, or when the seed's file is
         gone or does not verify (then forgotten: the build is cold)."""
         if not self.settings.incremental or self.cache.path_for(reg.key).exists():
@@ -384,7 +384,7 @@ class PolicyCacheService:
         if seed is None:
             return None, None
         try:
-            old = load_tables(self.cache.path_for(seed.key), expect_key=seed.key)
+            old = load_orientations(self.cache.path_for(seed.key), expect_key=seed.key)
         except PolicyStoreError as exc:
             log.warning("not rebuilding %s from %s: %s", reg.layout_id, seed.layout_id, exc)
             self.seeds.forget(seed.key)

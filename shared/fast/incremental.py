@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -31,6 +32,23 @@ from shared.core.policy import PolicyTables, build_policy
 from shared.fast.build import build_policy_fast, orientations, path_summaries, value_iteration
 
 BLOCKED = -2
+
+
+class Reusable(Protocol):
+    """What a rebuild reuses from the previous tables (``PolicyTables`` has it, and so has what
+    ``shared.policy_store.load_orientations`` reads without the gains)."""
+
+    @property
+    def theta_goal(self) -> npt.NDArray[np.float64]:
+        """``(G, S)`` average orientations."""
+        ...
+
+    @property
+    def region_box(self) -> npt.NDArray[np.int16] | None:
+        """``(G, C, 4)`` shortest-path region boxes, or ``None``."""
+        ...
+
+
 MAX_CHANGED_FRACTION = 0.05
 """Most tiles (a fraction of the map's) that may differ for an incremental rebuild to be tried:
 beyond that most orientations are recomputed anyway."""
@@ -100,7 +118,7 @@ def _hits(
 
 
 def plan_reuse(
-    old: Layout, old_tables: PolicyTables, new: Layout, connectivity: int
+    old: Layout, old_tables: Reusable, new: Layout, connectivity: int
 ) -> tuple[
     npt.NDArray[np.bool_], list[tuple[int, int, npt.NDArray[np.int64], npt.NDArray[np.int64]]]
 ]:
@@ -143,12 +161,13 @@ def _states(cells: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
 
 def rebuild(
     old: Layout,
-    old_tables: PolicyTables,
+    old_tables: Reusable,
     new: Layout,
     params: ModelParams,
     progress: Progress | None = None,
 ) -> PolicyTables:
-    """The tables of ``new``, reusing ``old_tables`` (built for ``old`` with ``params``)."""
+    """The tables of ``new``, reusing the orientations of ``old_tables`` (built for ``old``
+    with ``params``)."""
     if old_tables.region_box is None or old.free.shape != new.free.shape:
         return build_policy_fast(new, params, progress)
     todo, reuse = plan_reuse(old, old_tables, new, params.connectivity)

@@ -142,3 +142,27 @@ def test_orientations_are_stored_at_full_precision(tmp_path: Path) -> None:
     loaded = load_tables(tmp_path / "t.aislpol")
     assert loaded.q.dtype == np.float64 and np.array_equal(loaded.q, built.q.astype(np.float32))
     assert np.array_equal(loaded.theta_goal, built.theta_goal)
+
+
+def test_orientations_load_alone_and_only_from_a_sound_file(tmp_path: Path) -> None:
+    from shared.fast.build import build_policy_fast
+    from shared.policy_store import PolicyStoreError, load_orientations
+
+    fast = build_policy_fast(LAY, ModelParams())
+    path = tmp_path / "t.aislpol"
+    save_tables(path, fast, "k", ModelParams())
+    got = load_orientations(path, expect_key="k")
+    assert got.goal_ids == fast.goal_ids
+    assert np.array_equal(got.theta_goal, fast.theta_goal)
+    assert got.region_box is not None and np.array_equal(got.region_box, fast.region_box)
+    with pytest.raises(PolicyStoreError, match="not other"):
+        load_orientations(path, expect_key="other")
+    data = path.read_bytes()
+    path.write_bytes(data[:-100])
+    with pytest.raises(PolicyStoreError, match="checksum"):
+        load_orientations(path, expect_key="k")
+    tampered = bytearray(data)
+    tampered[len(data) // 2] ^= 1
+    path.write_bytes(bytes(tampered))
+    with pytest.raises(PolicyStoreError, match="checksum"):
+        load_orientations(path, expect_key="k")

@@ -61,6 +61,12 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        cause = exc.__cause__  # FastAPI's 400 "error parsing the body" says what went wrong
+        if exc.status_code == 400 and isinstance(cause, BodyTooLarge):
+            return error_response(413, "body_too_large", str(cause))
+        if exc.status_code == 400 and cause is not None:
+            why = "nested too deeply" if isinstance(cause, RecursionError) else "cannot be decoded"
+            return error_response(422, "invalid_request", f"body: not valid JSON: {why}")
         code = HTTP_CODES.get(exc.status_code, "error")
         message = exc.detail if isinstance(exc.detail, str) else code
         if exc.status_code == 404 and message == "Not Found":
@@ -82,7 +88,7 @@ def install(app: FastAPI) -> None:
 
 
 class BodyTooLarge(Exception):
-    """A request body grew past the limit while it was read."""
+    """A request body grew past the limit while it was read (the message says so)."""
 
 
 class BodyLimitMiddleware:
@@ -109,7 +115,7 @@ class BodyLimitMiddleware:
             message = await receive()
             seen += len(message.get("body", b""))
             if seen > self.limit:
-                raise BodyTooLarge
+                raise BodyTooLarge(too_large(self.limit))
             return message
 
         async def sending(message: Message) -> None:
@@ -124,5 +130,9 @@ class BodyLimitMiddleware:
                 await self._refuse(scope, receive, send)
 
     async def _refuse(self, scope: Scope, receive: Receive, send: Send) -> None:
-        message = f"the request body is over the limit of {self.limit} bytes"
-        await error_response(413, "body_too_large", message)(scope, receive, send)
+        await error_response(413, "body_too_large", too_large(self.limit))(scope, receive, send)
+
+
+def too_large(limit: int) -> str:
+    """The message of a 413."""
+    return f"the request body is over the limit of {limit} bytes"

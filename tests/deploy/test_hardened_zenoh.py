@@ -196,3 +196,31 @@ def test_a_tracker_may_not_announce_layouts(site: Site) -> None:
             time.sleep(SETTLE_S)
             cache.put("aislesight/layouts/active", b"{}")
             assert inbox.wait_for("aislesight/layouts/active")
+
+
+@pytest.mark.parametrize(
+    ("role", "key", "allowed"),
+    [
+        ("tracker", "aislesight/layouts/evil", False),  # a tracker cannot register layouts
+        ("tracker", "site/dc-1/aislesight/layouts/evil", False),
+        ("tracker", "aislesight/policy/evil/status", False),
+        ("pose-source", "aislesight/layouts/evil", False),
+        ("pose-source", "aislesight/workers/w4/rejected", False),
+        ("pose-source", "aislesight/rejected", False),
+        ("pose-source", "aislesight/services/tracker/t1/stats", False),
+        ("pose-source", "aislesight/pinned/p/workers/w4/intent", False),
+        ("reader", "aislesight/workers/w4/pose", False),
+        ("gateway", "aislesight/layouts/evil", True),  # the role that may: the check can fail
+        ("tracker", "aislesight/workers/w4/rejected", True),
+    ],
+)
+def test_each_role_puts_only_what_its_rules_allow(
+    site: Site, role: str, key: str, allowed: bool
+) -> None:
+    with site.open("reader") as reader, site.open(role) as sender:
+        inbox = Inbox(
+            reader, "site/*/aislesight/**" if key.startswith("site/") else "aislesight/**"
+        )
+        time.sleep(SETTLE_S)
+        sender.put(key, b"{}")
+        assert inbox.wait_for(key, timeout_s=5.0 if allowed else 1.0) is allowed

@@ -102,15 +102,23 @@ class Walk:
         return float(x), float(y), float((h + math.pi) % (2 * math.pi) if back else h)
 
 
-def publish(endpoint: str, workers: int, rate_hz: float, seconds: float, out: Path) -> None:
-    """The publisher process: ``workers`` at ``rate_hz``, spread over each period."""
+def publish(
+    endpoint: str, workers: int, rate_hz: float, seconds: float, out: Path, block: bool
+) -> None:
+    """The publisher process: ``workers`` at ``rate_hz``, spread over each period; with
+    ``block``, zenoh's congestion control ``block`` (a full queue slows the publisher down)
+    instead of the default ``drop`` (a full queue drops the pose)."""
     session = open_session([endpoint], threading.Event())
     assert session is not None
     walk = Walk()
     rng = np.random.default_rng(7)
     phase = rng.uniform(0, 2 * walk.period_s, workers)
     noise = rng.normal(0, 0.03, (4096, 2))
-    pubs = [session.declare_publisher(KEYS.worker_pose(f"s{i}")) for i in range(workers)]
+    cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+    pubs = [
+        session.declare_publisher(KEYS.worker_pose(f"s{i}"), congestion_control=cc)
+        for i in range(workers)
+    ]
     period = 1.0 / rate_hz
     ticks = round(seconds * rate_hz)
     offered, max_lag, k = 0, 0.0, 0
@@ -427,7 +435,7 @@ def run(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                 "publisher",
                 [sys.executable, __file__, "--publish", str(work / "pub.json"), "--endpoint",
                  stack.endpoint, "--workers", str(args.workers), "--rate-hz", str(args.rate_hz),
-                 "--seconds", str(seconds)],
+                 "--seconds", str(seconds), *(["--block"] if args.block else [])],
             )  # fmt: skip
             pids = {n: p.pid for n, p in stack.procs.items()} | {"soak": os.getpid()}
             sampler = Sampler(pids, args.sample_s)
@@ -510,6 +518,7 @@ def summary(
         "minutes": args.minutes,
         "workers": args.workers,
         "rate_hz": args.rate_hz,
+        "congestion_control": "block" if args.block else "drop",
         "offered": published["offered"],
         "offered_per_s": round(published["offered"] / published["elapsed_s"], 1),
         "publisher_max_lag_ms": round(published["max_lag_ms"], 1),
@@ -586,6 +595,9 @@ def main() -> int:
     parser.add_argument("--sse-clients", type=int, default=20)
     parser.add_argument("--sample-s", type=float, default=1.0, help="CPU/RSS sampling period")
     parser.add_argument("--plot", default=str(ROOT / "docs" / "reliability" / "soak.png"))
+    parser.add_argument(
+        "--block", action="store_true", help="publish poses with congestion control block"
+    )
     parser.add_argument("--logs", type=Path, help="keep the processes' logs in this folder")
     parser.add_argument("--publish", type=Path, help=argparse.SUPPRESS)  # internal roles
     parser.add_argument("--sse", type=Path, help=argparse.SUPPRESS)
@@ -594,7 +606,7 @@ def main() -> int:
     parser.add_argument("--port", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.publish is not None:
-        publish(args.endpoint, args.workers, args.rate_hz, args.seconds, args.publish)
+        publish(args.endpoint, args.workers, args.rate_hz, args.seconds, args.publish, args.block)
         return 0
     if args.sse is not None:
         sse_process(args.port, args.sse_clients, args.sse)

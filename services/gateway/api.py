@@ -12,6 +12,7 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Path, Query, Response
 
+from services.gateway import links
 from services.gateway.errors import ApiError, responses
 from services.gateway.ingest import Ingest
 from services.gateway.models import (
@@ -103,7 +104,8 @@ def build_router(ctx: Context) -> APIRouter:
     # --- workers ------------------------------------------------------------------------
     @router.get(
         "/workers", response_model=WorkerPage, dependencies=read, tags=["workers"],
-        responses=responses(401, 422), summary="Every known worker, newest estimate in short",
+        responses={**responses(401, 422), **links.WORKERS},
+        summary="Every known worker, newest estimate in short",
     )  # fmt: skip
     async def list_workers(
         goal: Annotated[str | None, Query(max_length=128, description="most likely goal")] = None,
@@ -139,7 +141,7 @@ def build_router(ctx: Context) -> APIRouter:
 
     @router.get(
         "/workers/{worker_id}", response_model=IntentEstimate, dependencies=read,
-        tags=["workers"], responses=responses(401, 404, 422),
+        tags=["workers"], responses={**responses(401, 404, 422), **links.WORKER},
         summary="The worker's latest estimate, as the tracker published it",
     )  # fmt: skip
     async def get_worker(worker_id: WorkerId) -> Response:
@@ -165,7 +167,8 @@ def build_router(ctx: Context) -> APIRouter:
     # --- layouts ------------------------------------------------------------------------
     @router.get(
         "/layouts", response_model=LayoutList, dependencies=read, tags=["layouts"],
-        responses=responses(401), summary="Layouts the policy cache announced",
+        responses={**responses(401), **links.LAYOUTS},
+        summary="Layouts the policy cache announced",
     )  # fmt: skip
     async def list_layouts() -> LayoutList:
         active = st.active
@@ -179,7 +182,7 @@ def build_router(ctx: Context) -> APIRouter:
 
     @router.get(
         "/layouts/active", response_model=ActiveLayout, dependencies=read, tags=["layouts"],
-        responses=responses(401, 404), summary="The active layout",
+        responses={**responses(401, 404), **links.ACTIVE}, summary="The active layout",
     )  # fmt: skip
     async def get_active() -> ActiveLayout:
         if st.active is None:
@@ -188,7 +191,7 @@ def build_router(ctx: Context) -> APIRouter:
 
     @router.put(
         "/layouts/active", response_model=ActiveLayout, dependencies=write, tags=["layouts"],
-        responses=responses(401, 403, 404, 422, 503, 504),
+        responses={**responses(401, 403, 404, 422, 503, 504), **links.ACTIVE},
         summary="Activate a registered layout (answered once the policy cache announced it)",
     )  # fmt: skip
     async def put_active(body: ActiveRequest) -> ActiveLayout:
@@ -228,7 +231,7 @@ def build_router(ctx: Context) -> APIRouter:
 
     @router.post(
         "/layouts", response_model=Registered, status_code=202, dependencies=write,
-        tags=["layouts"], responses=responses(401, 403, 413, 422, 503),
+        tags=["layouts"], responses={**responses(401, 403, 413, 422, 503), **links.REGISTERED},
         summary="Register (or replace) a layout; the policy cache builds its tables",
     )  # fmt: skip
     async def post_layout(

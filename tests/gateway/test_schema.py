@@ -63,3 +63,46 @@ def test_every_operation_conforms(gw: Stack) -> None:
             except (AssertionError, FailureGroup) as exc:
                 failures.append(f"{op.method.upper()} {op.path}: {exc}")
     assert not failures, "\n\n".join(failures) + "\n" + gw.logs()[-4000:]
+
+
+def test_every_link_names_an_operation_of_the_document(gw: Stack) -> None:
+    doc = gw.http.get("/openapi.json").json()
+    ops = {o["operationId"]: o for path in doc["paths"].values() for o in path.values()}
+    found = [
+        link
+        for op in ops.values()
+        for answer in op["responses"].values()
+        for link in answer.get("links", {}).values()
+    ]
+    assert len(found) >= 12
+    assert all(link["operationId"] in ops for link in found)
+
+
+def test_stateful_walks_over_the_links_conform(gw: Stack) -> None:
+    """schemathesis' state machine: sequences of calls that follow the links (list workers,
+    read one, its history, its layout; register a layout, read it, activate it), each answer
+    checked as above."""
+    schema = schemathesis.openapi.from_url(f"{gw.base_url}/openapi.json")
+    machine = schema.exclude(path="/api/v1/events").as_state_machine()
+    auth = gw.write_headers()
+    calls: list[tuple[str, int]] = []
+
+    class Walk(machine):  # type: ignore[misc,valid-type]
+        def get_call_kwargs(self, case: Any) -> dict[str, Any]:
+            return {"base_url": gw.base_url, "headers": auth, "timeout": 15}
+
+        def validate_response(self, response: Any, case: Any, **kwargs: Any) -> None:
+            calls.append((f"{case.method.upper()} {case.operation.path}", response.status_code))
+            assert response.status_code < 500, (case.as_curl_command(), response.text)
+            assert "Traceback" not in response.text
+            case.validate_response(response, excluded_checks=[positive_data_acceptance])
+
+    Walk.run(
+        settings=settings(
+            max_examples=EXAMPLES, stateful_step_count=6, deadline=None, database=None,
+            suppress_health_check=list(HealthCheck),
+        )
+    )  # fmt: skip
+    assert len(calls) > EXAMPLES
+    # an id drawn at random names no worker: a 200 here came from following a link
+    assert ("GET /api/v1/workers/{worker_id}", 200) in calls, sorted(set(calls))

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 
-@dataclass(frozen=True, slots=True)
-class Outgoing:
-    """One message to put.
+class Outgoing(NamedTuple):
+    """One message to put (a named tuple: made for every estimate, so cheap to make).
 
     Attributes:
         key: The key expression to put on.

@@ -9,16 +9,15 @@ worker's next ``seq`` (the pose's last step resumable).
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from services.tracker.workers import Slot
 from shared.core.intent import IntentModel, advance, new_track
 from shared.wire import PoseSample, encode, intent_estimate
 
 
-@dataclass(frozen=True, slots=True)
-class PoseResult:
-    """What one pose did to a worker.
+class PoseResult(NamedTuple):
+    """What one pose did to a worker (a named tuple: one per pose, cheap to make).
 
     Attributes:
         slot: The worker's state after the pose (the one given when the pose was rejected;
@@ -63,8 +62,7 @@ def track_pose(
     return PoseResult(Slot(result.track, seq, latest), tuple(bodies))
 
 
-@dataclass(frozen=True, slots=True)
-class Held:
+class Held(NamedTuple):
     """A pose held while no tables are available.
 
     Attributes:

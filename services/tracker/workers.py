@@ -11,8 +11,8 @@ can be waiting for its take-over; letting go keeps the last estimate) live here 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, replace
-from typing import Any, Protocol
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
 
 from services.tracker.handover import WorkerBuffer
 from shared.core.intent import Track
@@ -24,9 +24,8 @@ class Token(Protocol):
     def undeclare(self) -> Any: ...
 
 
-@dataclass(frozen=True, slots=True)
-class Slot:
-    """A tracked worker's state, as the pose path needs it.
+class Slot(NamedTuple):
+    """A tracked worker's state, as the pose path needs it (a named tuple: one per pose).
 
     Attributes:
         track: The worker's motion state and belief.
@@ -155,7 +154,7 @@ class Workers:
     def carry(self, fn: Callable[[Track], Track]) -> int:
         """Replace every track by ``fn(track)``; returns how many."""
         for rec in self._tracked.values():
-            rec.slot = replace(rec.slot, track=fn(rec.slot.track))
+            rec.slot = rec.slot._replace(track=fn(rec.slot.track))
         return len(self._tracked)
 
     def clear_resumed(self) -> None:

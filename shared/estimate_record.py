@@ -9,7 +9,10 @@ from shared.core.intent import Estimate, IntentModel
 
 
 def estimate_record(model: IntentModel, est: Estimate, worker: str | None = None) -> dict[str, Any]:
-    """One output line of ``aislesight replay`` (field order is part of the contract).
+    """One output line of ``aislesight replay`` (field order is part of the contract): the
+    step, its action and states, the observation, consistency and probabilities by name, the
+    most likely state and ``phi``. The estimate's emission row, backpointers, belief and
+    log-normaliser stay in the core.
 
     Args:
         model: The model the estimate was made with (gives goal and hidden-state names).

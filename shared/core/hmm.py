@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -104,8 +104,7 @@ def emission_row(o: FloatArray, phi_value: float, p: HmmParams) -> FloatArray:
     return out
 
 
-@dataclass(frozen=True)
-class HmmStep:
+class HmmStep(NamedTuple):
     """One filtering step of the desire HMM (Viterbi, forward, or the planning mode's
     :func:`~shared.core.inverse.planning_step`).
 

@@ -159,8 +159,7 @@ def new_track(model: IntentModel) -> Track:
     return Track(motion=MotionState(), belief=initial_belief(len(model.layout.goals)))
 
 
-@dataclass(frozen=True, eq=False)
-class BeliefStep:
+class BeliefStep(NamedTuple):
     """One update of a belief (:func:`update_belief`, :func:`hold_belief`).
 
     Attributes:

@@ -7,12 +7,16 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from services.flags import CACHE_DIR_ENV, cache_dir
-from shared.fast.build import build_policy_fast
 from shared.layout_file import LayoutFileError, load_layout
 from shared.policy_store import PolicyCache
+
+if TYPE_CHECKING:
+    from shared.core.layout import Layout
+    from shared.core.params import ModelParams
+    from shared.core.policy import PolicyTables
 
 
 def add_parser(sub: Any) -> None:
@@ -62,13 +66,16 @@ def run_build(args: argparse.Namespace) -> int:
         return 2
     cache = PolicyCache(cache_dir(args.cache_dir, os.environ))
     bar = _Bar(not args.no_progress)
+
+    def build(lay: Layout, params: ModelParams) -> PolicyTables:
+        # imported on a miss only: numba and the kernels are most of a cache hit's start-up
+        from shared.fast.build import build_policy_fast
+
+        return build_policy_fast(lay, params, progress=bar)
+
     start = time.perf_counter()
     try:
-        result = cache.get_or_build(
-            loaded.layout,
-            loaded.model,
-            lambda lay, params: build_policy_fast(lay, params, progress=bar),
-        )
+        result = cache.get_or_build(loaded.layout, loaded.model, build)
     finally:
         bar.close()
     seconds = time.perf_counter() - start

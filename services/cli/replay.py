@@ -10,7 +10,6 @@ from typing import Any, TextIO
 
 from shared.core.intent import Estimate, IntentModel, Track, advance, new_track
 from shared.estimate_record import estimate_record
-from shared.fast.build import build_policy_fast
 from shared.layout_file import LayoutFileError, load_layout
 from shared.policy_store import as_stored, policy_key
 from shared.trajectory_file import TrajectoryFileError, has_worker_column, read_trajectory
@@ -81,6 +80,8 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
         return 2
     # The tables exactly as the policy cache stores and serves them, so replay and the tracker
     # agree bit for bit.
+    from shared.fast.build import build_policy_fast  # numba: imported only when it runs
+
     key = policy_key(loaded.layout, loaded.model)
     tables = as_stored(build_policy_fast(loaded.layout, loaded.model), key, loaded.model)
     model = IntentModel(loaded.layout, tables, loaded.hmm, loaded.tracking)

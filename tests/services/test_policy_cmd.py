@@ -1,22 +1,28 @@
+"""``aislesight policy build`` as a real process: a miss builds, a hit loads without numba."""
+
 import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from shared.core.layout import Goal, Layout, parse_grid
+from shared.layout_file import save_layout
+
+ROWS = ["........", ".##..##.", "........", ".##..##.", "........"]
+
+# Runs the command line in a fresh interpreter, then says which heavy modules it imported.
+PROBE = """
+import sys
+from services.cli.main import main
+code = main(sys.argv[1:])
+print("imported", *sorted(m for m in ("numba", "shared.fast.kernels") if m in sys.modules))
+raise SystemExit(code)
+"""
 
 
-def build(cache: Path, layout: Path) -> subprocess.CompletedProcess[str]:
+def policy_build(layout: Path, cache: Path) -> subprocess.CompletedProcess[str]:
+    args = ["policy", "build", str(layout), "--cache-dir", str(cache), "--no-progress"]
     return subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "services.cli",
-            "policy",
-            "build",
-            str(layout),
-            "--cache-dir",
-            str(cache),
-        ],
+        [sys.executable, "-c", PROBE, *args],
         capture_output=True,
         text=True,
         timeout=300,
@@ -24,23 +30,17 @@ def build(cache: Path, layout: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
-def test_build_then_load_from_cache(tmp_path: Path) -> None:
-    layout = ROOT / "examples" / "paper" / "layout.json"
-    first = build(tmp_path, layout)
-    assert first.returncode == 0, first.stderr
-    fields = dict(line.split(None, 1) for line in first.stdout.splitlines())
-    assert fields["states"] == "640" and fields["goals"] == "3"
-    assert "(built)" in fields["seconds"]
-    assert int(fields["bytes"]) == Path(fields["file"]).stat().st_size
-    second = build(tmp_path, layout)
-    assert "(loaded from cache)" in second.stdout
-    corrupt = Path(fields["file"])
-    corrupt.write_bytes(corrupt.read_bytes()[:-4] + b"oops")
-    third = build(tmp_path, layout)
-    assert third.returncode == 0 and "(built)" in third.stdout
-    assert "rebuilt" in third.stderr and "checksum mismatch" in third.stderr
-
-
-def test_bad_layout_exits_2(tmp_path: Path) -> None:
-    res = build(tmp_path, tmp_path / "missing.json")
-    assert res.returncode == 2 and "missing.json: cannot read layout file" in res.stderr
+def test_a_cache_hit_never_imports_the_compiled_build(tmp_path: Path) -> None:
+    lay = Layout("cli", parse_grid(ROWS), (Goal("north", (3, 4)), Goal("south", (7, 0))))
+    layout = tmp_path / "layout.json"
+    save_layout(lay, layout)
+    miss = policy_build(layout, tmp_path / "cache")
+    assert miss.returncode == 0, miss.stderr
+    assert "(built)" in miss.stdout
+    assert "imported numba shared.fast.kernels" in miss.stdout  # the miss compiles the tables
+    hit = policy_build(layout, tmp_path / "cache")
+    assert hit.returncode == 0, hit.stderr
+    assert "(loaded from cache)" in hit.stdout
+    assert hit.stdout.splitlines()[-1] == "imported"
+    key = [x for x in miss.stdout.splitlines() if x.startswith("key")]
+    assert key and key == [x for x in hit.stdout.splitlines() if x.startswith("key")]

@@ -160,17 +160,18 @@ def test_tables_built_once_for_many_workers(
     monkeypatch: pytest.MonkeyPatch,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    import services.cli.replay as replay_mod
+    import shared.fast.build as build_mod
     from services.cli.main import main
 
     calls = []
-    real = replay_mod.build_policy_fast
+    real = build_mod.build_policy_fast
 
     def counting(*args, **kwargs):  # type: ignore[no-untyped-def]
         calls.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(replay_mod, "build_policy_fast", counting)
+    # replay imports the builder when it runs (numba is not imported at start-up)
+    monkeypatch.setattr(build_mod, "build_policy_fast", counting)
     rows = [f"w{i},{r}" for r in WALK for i in range(5)]
     traj = write_csv(tmp_path / "many.csv", rows, "worker,t_s,x_m,y_m,heading_rad")
     assert main(["replay", "--layout", str(layout_file), "--trajectory", str(traj)]) == 0

@@ -194,8 +194,9 @@ def test_the_image_healthcheck_passes_in_every_container(stack: Deployed) -> Non
 
 def test_a_killed_tracker_hands_its_workers_to_the_other(stack: Deployed) -> None:
     """SIGKILL to one tracker (its container, on that target) mid-walk: its workers continue
-    on the other within 3 s, and every walk, deduplicated by seq, equals replay's exactly.
-    Last test of the module: it leaves one tracker."""
+    on the other, and every walk, deduplicated by seq, equals replay's exactly. The fail-over
+    time is printed (``bench/tracker_failover.py`` measures it). Last test of the module: it
+    leaves one tracker."""
     want = paper_records()
     on_a, on_b = scale.split_workers("fo", *TRACKERS, 3)
     workers = on_a + on_b
@@ -206,8 +207,13 @@ def test_a_killed_tracker_hands_its_workers_to_the_other(stack: Deployed) -> Non
     publish_rows(stack.session, workers, range(0, 12))
     shares = {w: [owner(w, set(TRACKERS))] for w in workers}
     wait_until("both trackers track their share", lambda: owners() == shares)
-    time.sleep(0.3)
-    before = {w: len(stack.intents.items(K.worker_intent(w))) for w in workers}
+    first_part = sum(1 for r in want if r["detected_t_s"] <= ROWS[11].pose.t_s)
+
+    def first_part_in() -> bool:
+        return all(len(by_seq(stack.intents.items(K.worker_intent(w)))) >= first_part
+                   for w in workers)  # fmt: skip
+
+    wait_until("the first rows' estimates", first_part_in)
     stack.services.pop("tracker-b").kill()
     killed_at = time.monotonic()
     publish_rows(stack.session, workers, range(12, len(ROWS)))
@@ -220,9 +226,8 @@ def test_a_killed_tracker_hands_its_workers_to_the_other(stack: Deployed) -> Non
     for w in workers:
         replay_fields_equal(by_seq(stack.intents.items(K.worker_intent(w))), want)
     for w in on_b:
-        timed = stack.intents.timed(K.worker_intent(w))
-        first_after = min(t for t, _ in timed[before[w] :] if t > killed_at)
-        assert first_after - killed_at < 3.0, w
+        first_after = min(t for t, _ in stack.intents.timed(K.worker_intent(w)) if t > killed_at)
+        print(f"{w}: first estimate {first_after - killed_at:.2f} s after the kill")
     wait_until(
         "tracker-a owns every worker", lambda: owners() == {w: ["tracker-a"] for w in workers}
     )

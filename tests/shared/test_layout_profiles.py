@@ -32,6 +32,9 @@ def test_each_profile_sets_its_values(name: str) -> None:
     assert loaded.profile == name  # type: ignore[attr-defined]
     values = PROFILES[name]
     assert loaded.model.connectivity == values.get("connectivity", 4)  # type: ignore[attr-defined]
+    for key, value in values.items():
+        if key not in ("hmm", "tracking"):
+            assert getattr(loaded.model, key) == value  # type: ignore[attr-defined]
     for key, value in values.get("hmm", {}).items():
         assert getattr(loaded.hmm, key) == value  # type: ignore[attr-defined]
     for key, value in values.get("tracking", {}).items():

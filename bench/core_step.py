@@ -8,9 +8,12 @@ and seeded walks between random free points at 1.2 m/s, sampled at 2.5 Hz with 5
 and no heading (taken from the motion, as for THÖR). The same poses go through
 ``shared.core.intent.advance`` with the tables of ``ModelParams()`` (4-connected, the paper)
 and of ``ModelParams(connectivity=8)``, each with the paper's Viterbi and with the planning
-mode; tables are built first (and kept as the policy cache stores them) and not timed.
+mode, the latter with its defaults and with the ``planning`` profile's HMM values
+(``profile``: lapse and course keeping; the profile's ``eps_r`` changes only the offline
+tables); tables are built first (and kept as the policy cache stores them) and not timed.
 Printed: poses, steps, microseconds per pose (median of 5 passes) and, measured in the same
-run, the 8- / 4-connected ratio and each connectivity's planning / Viterbi ratio.
+run, the 8- / 4-connected ratio, each connectivity's planning / Viterbi ratio and the
+profile / defaults ratio of the planning mode.
 """
 
 from __future__ import annotations
@@ -94,6 +97,13 @@ def run(model: IntentModel, walk_list: list[list[Pose]]) -> tuple[float, int, in
     return time.perf_counter() - start, poses, steps
 
 
+def profile_hmm() -> HmmParams:
+    """The HMM of the layout file's ``planning`` profile (its lapse and course keeping)."""
+    from shared.evaluation.harness import Settings, apply_overrides
+
+    return apply_overrides(Settings(), {"profile": "planning"}).hmm
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--poses", type=int, default=20_000)
@@ -107,8 +117,11 @@ def main() -> None:
         params = ModelParams(connectivity=conn)
         # the tables as the policy cache stores and serves them (what the tracker computes with)
         tables = as_stored(build_policy_fast(layout, params), policy_key(layout, params), params)
-        for inference in ("viterbi", "planning"):
-            hmm = HmmParams(inference=inference)
+        for inference, hmm in (
+            ("viterbi", HmmParams()),
+            ("planning", HmmParams(inference="planning")),
+            ("profile", profile_hmm()),
+        ):
             run(IntentModel(layout, tables, hmm), walk_list[:2])  # warm the code paths
             times = []
             for _ in range(5):
@@ -122,6 +135,8 @@ def main() -> None:
     for conn in (4, 8):
         ratio = per_pose[conn, "planning"] / per_pose[conn, "viterbi"]
         print(f"planning / viterbi per pose, {conn}-connected: {ratio:.2f}x")
+        ratio = per_pose[conn, "profile"] / per_pose[conn, "planning"]
+        print(f"planning profile / planning defaults per pose, {conn}-connected: {ratio:.2f}x")
     assert all(math.isfinite(v) for v in per_pose.values())
 
 

@@ -11,8 +11,9 @@ and of ``ModelParams(connectivity=8)``, each with the paper's Viterbi and with t
 mode, the latter with its defaults and with the ``planning`` profile's HMM values
 (``profile``: lapse and course keeping; the profile's ``eps_r`` changes only the offline
 tables); tables are built first (and kept as the policy cache stores them) and not timed.
-Printed: poses, steps, microseconds per pose (median of 5 passes) and, measured in the same
-run, the 8- / 4-connected ratio, each connectivity's planning / Viterbi ratio and the
+Printed: poses, steps, CPU microseconds per pose (process time, median of 5 passes, the
+modes' passes interleaved so that other load on the machine hits them alike) and, measured in
+the same run, the 8- / 4-connected ratio, each connectivity's planning / Viterbi ratio and the
 profile / defaults ratio of the planning mode.
 """
 
@@ -117,20 +118,24 @@ def main() -> None:
         params = ModelParams(connectivity=conn)
         # the tables as the policy cache stores and serves them (what the tracker computes with)
         tables = as_stored(build_policy_fast(layout, params), policy_key(layout, params), params)
-        for inference, hmm in (
-            ("viterbi", HmmParams()),
-            ("planning", HmmParams(inference="planning")),
-            ("profile", profile_hmm()),
-        ):
+        modes = {
+            "viterbi": HmmParams(),
+            "planning": HmmParams(inference="planning"),
+            "profile": profile_hmm(),
+        }
+        times: dict[str, list[float]] = {name: [] for name in modes}
+        for hmm in modes.values():
             run(IntentModel(layout, tables, hmm), walk_list[:2])  # warm the code paths
-            times = []
-            for _ in range(5):
+        for _ in range(5):  # the modes' passes interleaved: a change of load hits them alike
+            for name, hmm in modes.items():
                 model = IntentModel(layout, tables, hmm)  # a cold memo every pass
-                seconds, poses, steps = run(model, walk_list)
-                times.append(seconds)
-            us = statistics.median(times) / poses * 1e6
-            per_pose[conn, inference] = us
-            print(f"{conn:>12}{inference:>10}{poses:>8}{steps:>8}{us:>10.1f}")
+                start = time.process_time()
+                _seconds, poses, steps = run(model, walk_list)
+                times[name].append(time.process_time() - start)
+        for name in modes:
+            us = statistics.median(times[name]) / poses * 1e6
+            per_pose[conn, name] = us
+            print(f"{conn:>12}{name:>10}{poses:>8}{steps:>8}{us:>10.1f}")
     print(f"8- / 4-connected per pose: {per_pose[8, 'viterbi'] / per_pose[4, 'viterbi']:.2f}x")
     for conn in (4, 8):
         ratio = per_pose[conn, "planning"] / per_pose[conn, "viterbi"]

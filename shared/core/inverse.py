@@ -161,11 +161,14 @@ def action_likelihoods(
     n = q_sa.shape[0]
     out: FloatArray = np.empty(n + 2)
     rational = np.exp(beta * q_sa - log_z)
-    if keep is not None:
-        rational = keep * float(on_course) + (1.0 - keep) * rational
+    if keep is not None:  # in place: a few microseconds on every new (state, action)
+        rational *= 1.0 - keep
+        if on_course:
+            rational += keep
     if lapse > 0.0:
-        rational = (1.0 - lapse) * rational + lapse / n_available
-    out[:n] = rational * reachable
+        rational *= 1.0 - lapse
+        rational += lapse / n_available
+    np.multiply(rational, reachable, out=out[:n])
     out[n] = unknown
     out[n + 1] = 1.0 / n_available
     return out

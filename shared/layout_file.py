@@ -90,8 +90,8 @@ the project's default). ``paper``: the paper's model; ``open-floor``: 8-connecte
 calmer heading and a longer ``phi`` window; ``planning``: Bayesian inverse planning on the same
 tables (``docs/model.md``)."""
 RECOMMENDED_PROFILE = "planning"
-"""The profile ``layout import`` and ``layout generate`` write: the one that measured best on
-real walking data (THÖR, ``docs/evaluation.md``)."""
+"""The profile ``layout import`` and ``layout generate`` write: the one that measured best
+(``docs/evaluation.md``: level with ``open-floor`` on THÖR, ahead on the generated suites)."""
 ProfileName = Literal["paper", "open-floor", "planning"]
 
 

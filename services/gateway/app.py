@@ -15,6 +15,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from starlette.types import Receive, Scope, Send
 
 from services.gateway import errors
 from services.gateway.api import Context, build_router
@@ -26,7 +27,7 @@ from services.gateway.models import Health, Readiness
 from services.gateway.security import ApiKeys
 from services.gateway.settings import GatewaySettings
 from services.gateway.state import GatewayState
-from services.gateway.stream import build_stream_router
+from services.gateway.stream import build_stream_router, with_abort
 from services.session import default_instance
 
 log = logging.getLogger("aislesight.gateway")
@@ -67,6 +68,14 @@ def readiness(ctx: Context) -> Readiness:
     return Readiness(ready=all(checks.values()), reason=reason, checks=checks, active_layout=active)
 
 
+class Gateway(FastAPI):
+    """The FastAPI app, given the server's ``send`` before any middleware wraps it, so that
+    an event stream can abort a connection that stopped reading (:func:`with_abort`)."""
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        await super().__call__(with_abort(scope, send), receive, send)
+
+
 def create_app(settings: GatewaySettings) -> FastAPI:
     """A gateway app: nothing is opened until its lifespan starts."""
     instance = settings.instance or default_instance()
@@ -95,7 +104,7 @@ def create_app(settings: GatewaySettings) -> FastAPI:
             await asyncio.to_thread(ingest.close)
             log.info("gateway stopped")
 
-    app = FastAPI(
+    app = Gateway(
         title="aislesight gateway",
         version="1",
         description=DESCRIPTION,

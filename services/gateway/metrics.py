@@ -42,7 +42,11 @@ class StateCollector(Collector):
         yield _counter("estimates_invalid", "Estimate payloads that did not decode.", c)
         yield _counter("estimates_duplicate", "Estimates whose seq was already seen.", c)
         yield _counter("estimate_seq_gaps", "Jumps in a worker's seq (lost estimates).", c)
-        yield _counter("sse_clients_dropped", "SSE clients dropped for falling behind.", c)
+        yield _counter(
+            "sse_clients_dropped",
+            "SSE clients dropped for falling behind or taking no write in time.", c,
+        )  # fmt: skip
+        yield _counter("sse_write_timeouts", "SSE clients dropped for taking no write.", c)
         yield _counter("workers_forgotten", "Workers forgotten after forget_after_s.", c)
         yield _by_reason(
             "poses_rejected", "Pose rejections published by the trackers, by reason.",

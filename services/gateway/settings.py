@@ -72,6 +72,9 @@ class GatewaySettings(BaseSettings):
     """Each SSE client is sent at most one write per this interval (what arrived meanwhile
     goes in that write): 100 clients cost 100 writes per interval, whatever the rate."""
     sse_ping_s: float = Field(default=15.0, gt=0)
+    sse_write_timeout_s: float = Field(default=10.0, gt=0)
+    """A write to an SSE client that does not complete within this drops the client (it has
+    stopped reading) and aborts its connection."""
     sse_retry_ms: int = Field(default=2000, ge=0)
     max_body_bytes: int = Field(default=4 * 1024 * 1024, ge=1024)
     request_timeout_s: float = Field(default=5.0, gt=0)

@@ -86,6 +86,7 @@ COUNTERS = (
     "workers_forgotten",
     "workers_evicted",
     "sse_clients_dropped",
+    "sse_write_timeouts",
     "sse_clients_total",
     "internal_errors",
 )

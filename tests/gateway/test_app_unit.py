@@ -16,7 +16,13 @@ from services.gateway.metrics import GatewayMetrics
 from services.gateway.security import ApiKeys
 from services.gateway.settings import GatewaySettings
 from services.gateway.state import GatewayState
-from services.gateway.stream import frames
+from services.gateway.stream import (
+    ABORT,
+    BoundedEventSourceResponse,
+    frames,
+    with_abort,
+    write_timed_out,
+)
 
 
 def unstarted(**kw: Any) -> TestClient:
@@ -157,3 +163,62 @@ def test_paging_a_filtered_listing_visits_every_match_once_in_order() -> None:
     assert seen == expected
     everyone = client.get("/api/v1/workers", params={"limit": 1000}).json()
     assert len(everyone["workers"]) == 1000 and everyone["next"] is not None
+
+
+def test_a_client_whose_write_never_completes_is_dropped_and_its_connection_aborted() -> None:
+    settings = GatewaySettings(sse_write_timeout_s=0.2, sse_flush_s=0)
+    st = GatewayState(4, 10, settings.sse_buffer)
+    ctx = Context(settings, st, Ingest(settings, st, "i"), ApiKeys((), (), False))
+    metrics = GatewayMetrics(st)
+    aborted: list[bool] = []
+    sent: list[dict[str, Any]] = []
+
+    async def scenario() -> None:
+        notifier = Notifier(asyncio.get_running_loop())
+        response = BoundedEventSourceResponse(
+            frames(ctx, notifier, metrics, st.log.next_index, None, None),
+            write_timeout_s=settings.sse_write_timeout_s,
+            on_timeout=lambda: write_timed_out(ctx),
+        )
+        never = asyncio.Event()
+
+        async def send(message: dict[str, Any]) -> None:
+            if len(sent) == 2:  # the headers and the retry line went; then the socket is full
+                await never.wait()
+            sent.append(message)
+
+        async def receive() -> dict[str, Any]:
+            await never.wait()  # the client never hangs up
+            return {"type": "http.disconnect"}
+
+        scope = {"type": "http", "extensions": {ABORT: lambda: aborted.append(True)}}
+        task = asyncio.create_task(response(scope, receive, send))
+        await asyncio.sleep(0.05)
+        st.log.append("w", sse_frame("intent", b"{}", "w:1"))
+        notifier.notify()
+        await asyncio.wait_for(task, 5.0)  # it gives up by itself
+
+    asyncio.run(scenario())
+    assert aborted == [True]
+    assert st.counters["sse_clients_dropped"] == 1
+    assert st.counters["sse_write_timeouts"] == 1
+    assert metrics.sse_clients._value.get() == 0  # the stream's generator was closed
+
+
+def test_the_abort_extension_comes_from_the_servers_own_send_only() -> None:
+    class Transport:
+        def abort(self) -> None: ...
+
+    class Cycle:
+        transport = Transport()
+
+        async def send(self, message: Any) -> None: ...
+
+    cycle = Cycle()
+    scope = with_abort({"type": "http"}, cycle.send)
+    assert scope["extensions"][ABORT] == cycle.transport.abort
+
+    async def plain(message: Any) -> None: ...
+
+    assert ABORT not in with_abort({"type": "http"}, plain).get("extensions", {})
+    assert "extensions" not in with_abort({"type": "lifespan"}, cycle.send)

@@ -235,7 +235,7 @@ def _fixed_sweeps(nxt, slip, r, term, sweeps, gamma):  # type: ignore[no-untyped
         idx[a, : cols.size], w[a, : cols.size] = cols, slip[a, cols]
     out = np.empty_like(v)
     for _ in range(sweeps):
-        kernels.bellman_sweep(r, v, term, nxt, idx, w, np.zeros(7), gamma, out)
+        kernels.bellman_sweep(r, v, term, nxt, idx, w, np.zeros(7), gamma, out, np.empty(len(r)))
         v, out = out, v
     return v
 

@@ -32,6 +32,14 @@ def add_parser(sub: Any) -> None:
         help=f"where tables are stored (default: ${CACHE_DIR_ENV} or ~/.cache/aislesight/policies)",
     )
     b.add_argument("--no-progress", action="store_true", help="never draw a progress bar")
+    b.add_argument(
+        "--build-processes",
+        type=int,
+        default=1,
+        metavar="N",
+        help="split the build into N goal shards, one process each, merged into the same "
+        "tables (default 1; no progress bar above 1)",
+    )
     b.set_defaults(run=run_build)
 
 
@@ -64,11 +72,18 @@ def run_build(args: argparse.Namespace) -> int:
     except LayoutFileError as exc:
         print(f"aislesight policy build: {exc}", file=sys.stderr)
         return 2
+    if args.build_processes < 1:
+        print("aislesight policy build: --build-processes must be at least 1", file=sys.stderr)
+        return 2
     cache = PolicyCache(cache_dir(args.cache_dir, os.environ))
     bar = _Bar(not args.no_progress)
 
     def build(lay: Layout, params: ModelParams) -> PolicyTables:
         # imported on a miss only: numba and the kernels are most of a cache hit's start-up
+        if args.build_processes > 1:
+            from shared.fast.shards import build_policy_sharded
+
+            return build_policy_sharded(lay, params, args.build_processes)
         from shared.fast.build import build_policy_fast
 
         return build_policy_fast(lay, params, progress=bar)

@@ -39,7 +39,10 @@ from services.policy_cache.seeds import Seed, Seeds
 from services.policy_cache.settings import Settings, load_settings
 from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
+from shared.core.layout import Layout
 from shared.core.mdp import Progress
+from shared.core.params import ModelParams
+from shared.core.policy import PolicyTables
 from shared.keys import ACTIVE
 from shared.layout_file import LayoutFileError, parse_layout_json, read_layout_text
 from shared.policy_store import Orientations, PolicyCache, PolicyStoreError, load_orientations
@@ -336,16 +339,20 @@ class PolicyCacheService:
     def _build(self, reg: Registered) -> None:
         from shared.fast.build import build_policy_fast  # numba: imported where it is used
         from shared.fast.incremental import rebuild
+        from shared.fast.shards import build_policy_sharded
 
         progress = self._progress(reg)
         seed, old = self._seed_for(reg)
         start = time.perf_counter()
         if seed is None or old is None:
-            result = self.cache.get_or_build(
-                reg.loaded.layout,
-                reg.loaded.model,
-                lambda lay, params: build_policy_fast(lay, params, progress=progress),
-            )
+            processes = self.settings.build_processes
+
+            def cold(lay: Layout, params: ModelParams) -> PolicyTables:
+                if processes > 1:
+                    return build_policy_sharded(lay, params, processes)
+                return build_policy_fast(lay, params, progress=progress)
+
+            result = self.cache.get_or_build(reg.loaded.layout, reg.loaded.model, cold)
             message = ""
         else:
             result = self.cache.get_or_build(

@@ -36,6 +36,8 @@ class Settings:
         incremental: Rebuild a changed layout from the closest cached tables (default); off
             (``--cold-rebuilds``), every new layout is built cold, as before incremental
             rebuilds (kept for comparison).
+        build_processes: Goal shards of a cold build, each in its own process, merged into
+            the one-process tables (``shared.fast.shards``); 1 builds in this process.
     """
 
     connect: tuple[str, ...]
@@ -47,6 +49,14 @@ class Settings:
     parent_pid: int | None = None
     zenoh_config: Path | None = None
     incremental: bool = True
+    build_processes: int = 1
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def parser() -> argparse.ArgumentParser:
@@ -74,6 +84,13 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="build every new layout cold instead of from the closest cached tables",
     )
+    p.add_argument(
+        "--build-processes",
+        type=_positive,
+        default=1,
+        metavar="N",
+        help="split a cold build into N goal shards, one process each (default 1)",
+    )
     return p
 
 
@@ -95,4 +112,5 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         parent_pid=args.parent_pid,
         zenoh_config=config_file,
         incremental=not args.cold_rebuilds,
+        build_processes=args.build_processes,
     )

@@ -129,7 +129,10 @@ def compiled_sweep(
         weight[a, : cols.size] = slip[a, cols]
     v_out = np.empty_like(v)
     cost = np.ascontiguousarray(action_cost, dtype=np.float64)
-    residual = kernels.bellman_sweep(r, v, held, next_state, idx, weight, cost, gamma, v_out)
+    per_goal = np.empty(v.shape[0])
+    residual = kernels.bellman_sweep(
+        r, v, held, next_state, idx, weight, cost, gamma, v_out, per_goal
+    )
     return v_out, float(residual)
 
 

@@ -254,8 +254,11 @@ def summarise_all(
 
 
 @njit(cache=True, parallel=True)
-def bellman_sweep(r, v, held, next_state, slip_idx, slip_p, action_cost, gamma, v_out):
+def bellman_sweep(r, v, held, next_state, slip_idx, slip_p, action_cost, gamma, v_out, per_goal):
     """One synchronous Bellman backup for all hypotheses; returns ``sum |v_out - v|``.
+
+    ``per_goal`` ``(G,)`` receives each hypothesis' own ``sum |v_out - v|``; the result is
+    :func:`residual_sum` of it, so goal shards swept apart add up to exactly the same figure.
 
     Args:
         r, v: ``(G, S)`` entry rewards and current values.
@@ -267,7 +270,6 @@ def bellman_sweep(r, v, held, next_state, slip_idx, slip_p, action_cost, gamma, 
     """
     n_goals, n_states = r.shape
     n_act = slip_idx.shape[0]
-    total = np.zeros(n_goals)
     for g in prange(n_goals):
         w = np.empty(n_states)
         for s in range(n_states):
@@ -288,5 +290,11 @@ def bellman_sweep(r, v, held, next_state, slip_idx, slip_p, action_cost, gamma, 
                     top = q
             v_out[g, s] = top
             acc += abs(top - v[g, s])
-        total[g] = acc
-    return total.sum()
+        per_goal[g] = acc
+    return per_goal.sum()
+
+
+@njit(cache=True)
+def residual_sum(per_goal):
+    """``per_goal.sum()`` as :func:`bellman_sweep` adds it (the stop rule's figure)."""
+    return per_goal.sum()

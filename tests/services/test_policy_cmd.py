@@ -19,8 +19,8 @@ raise SystemExit(code)
 """
 
 
-def policy_build(layout: Path, cache: Path) -> subprocess.CompletedProcess[str]:
-    args = ["policy", "build", str(layout), "--cache-dir", str(cache), "--no-progress"]
+def policy_build(layout: Path, cache: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    args = ["policy", "build", str(layout), "--cache-dir", str(cache), "--no-progress", *extra]
     return subprocess.run(
         [sys.executable, "-c", PROBE, *args],
         capture_output=True,
@@ -44,3 +44,17 @@ def test_a_cache_hit_never_imports_the_compiled_build(tmp_path: Path) -> None:
     assert hit.stdout.splitlines()[-1] == "imported"
     key = [x for x in miss.stdout.splitlines() if x.startswith("key")]
     assert key and key == [x for x in hit.stdout.splitlines() if x.startswith("key")]
+
+
+def test_goal_shards_in_processes_write_the_one_process_file(tmp_path: Path) -> None:
+    goals = (Goal("north", (3, 4)), Goal("south", (7, 0)), Goal("west", (0, 2)))
+    layout = tmp_path / "layout.json"
+    save_layout(Layout("cli", parse_grid(ROWS), goals), layout)
+    one = policy_build(layout, tmp_path / "one")
+    two = policy_build(layout, tmp_path / "two", "--build-processes", "2")
+    assert one.returncode == 0 and two.returncode == 0, one.stderr + two.stderr
+    assert "(built)" in two.stdout
+    files = [next((tmp_path / d).glob("*.aislpol")).read_bytes() for d in ("one", "two")]
+    assert files[0] == files[1]
+    bad = policy_build(layout, tmp_path / "bad", "--build-processes", "0")
+    assert bad.returncode == 2 and "--build-processes must be at least 1" in bad.stderr

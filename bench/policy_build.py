@@ -274,8 +274,55 @@ def cache_hit_s(runs: int = 5) -> float:
     return float(np.median(times))
 
 
+def shard_speedup(name: str, n_goals: int, repeats: int) -> dict[str, object]:
+    """One process (numba on every core) against ``cpu_count`` goal shards in as many spawned
+    processes (numba threads shared out, so together they use the same cores), alternated in
+    one run; the merged tables are checked equal to the one-process ones."""
+    import numba
+
+    from shared.fast.build import build_policy_fast
+    from shared.fast.shards import build_policy_sharded
+
+    lay = warehouse(name, n_goals)
+    if lay is None:
+        return {"skipped": f"{name} not found under {data_dir()}"}
+    params = ModelParams()
+    procs = max(2, os.cpu_count() or 1)
+    build_policy_fast(movingai_like_warehouse(), params)  # compile
+    one_s, sharded_s = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        one = build_policy_fast(lay, params)
+        one_s.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        merged = build_policy_sharded(lay, params, procs)
+        sharded_s.append(time.perf_counter() - start)
+        same = all(
+            np.array_equal(getattr(one, f), getattr(merged, f))
+            for f in ("q", "v", "theta_goal", "reachable", "region_box")
+        )
+        assert same and one.iterations == merged.iterations, "sharded tables differ"
+    return {
+        "map": name, "goals": n_goals, "processes": procs, "threads_one": numba.get_num_threads(),
+        "one_s": float(np.median(one_s)), "sharded_s": float(np.median(sharded_s)),
+        "one_all": one_s, "sharded_all": sharded_s,
+    }  # fmt: skip
+
+
 def exponent(xs: list[float], ys: list[float]) -> float:
     return float(np.polyfit(np.log(xs), np.log(ys), 1)[0])
+
+
+def print_shards(r: dict[str, object]) -> None:
+    if "skipped" in r:
+        print(f"goal shards: skipped: {r['skipped']}")
+        return
+    one, sharded = float(r["one_s"]), float(r["sharded_s"])  # type: ignore[arg-type]
+    print(
+        f"goal shards, {r['map']}, {r['goals']} goals: one process ({r['threads_one']} threads) "
+        f"{one:.2f} s, {r['processes']} processes {sharded:.2f} s: {one / sharded:.2f}x "
+        f"(medians; tables equal bit for bit; all runs {r['one_all']} / {r['sharded_all']})"
+    )
 
 
 def main() -> None:
@@ -286,9 +333,20 @@ def main() -> None:
     parser.add_argument(
         "--no-rebuild", action="store_true", help="skip bench/layout_rebuild.py (end to end)"
     )
+    parser.add_argument(
+        "--shards",
+        action="store_true",
+        help="only: one process against goal shards in one process per core, same run",
+    )
+    parser.add_argument("--shard-map", default=WAREHOUSES[0])
+    parser.add_argument("--shard-goals", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     if args.case:
         print(json.dumps(run_case(json.loads(args.case))))
+        return
+    if args.shards:
+        print_shards(shard_speedup(args.shard_map, args.shard_goals, args.repeats))
         return
     maps = WAREHOUSES[:1] if args.quick else WAREHOUSES
     specs = [{"map": "paper", "goals": 3, "incremental": False}]
@@ -349,6 +407,7 @@ def main() -> None:
         k = exponent([float(r["goals"]) for r in by_goals], [float(r["cold_s"]) for r in by_goals])
         goals = ", ".join(str(r["goals"]) for r in by_goals)
         print(f"cold build ~ goals^{k:.2f} on {WAREHOUSES[0]} (goals {goals})")
+    print_shards(shard_speedup(WAREHOUSES[0], 10, 1 if args.quick else 3))
     print(f"cache hit through aislesight policy build, {WAREHOUSES[0]}, 10 goals: "
           f"{cache_hit_s():.2f} s (median of 5)")  # fmt: skip
     if not args.no_rebuild:  # a rack moved on the running system, end to end

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from services.session import DEFAULT_ENDPOINT, ZENOH_CONFIG_ENV, zenoh_config_path
 from shared.keys import KeySpace, root_for
@@ -27,6 +28,13 @@ ZENOH_CONFIG_HELP = (
     f"zenoh configuration file (JSON5; env {ZENOH_CONFIG_ENV}): TLS, credentials and other "
     "transport settings; what it sets wins over the other zenoh flags"
 )
+
+
+def refuse(p: argparse.ArgumentParser, message: object) -> NoReturn:
+    """Exit with status 2 after one line, ``PROG: error: MESSAGE``: for a flag's value (a file,
+    a number out of range) refused after parsing, where argparse's ``error`` would print the
+    whole usage before it."""
+    p.exit(2, f"{p.prog}: error: {' '.join(str(message).split())}\n")
 
 
 def add_zenoh_connect(p: argparse.ArgumentParser) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import socket
 import threading
 from collections.abc import Mapping, Sequence
@@ -46,9 +47,33 @@ def zenoh_config_path(flag: Path | str | None, env: Mapping[str, str]) -> Path |
     try:
         zenoh.Config.from_file(str(path))
     except zenoh.ZError as exc:
-        reason = " ".join(str(exc).split())  # zenoh's messages span lines
-        raise ValueError(f"zenoh configuration {path}: {reason}") from None
+        raise ValueError(f"zenoh configuration {config_error(path, str(exc))}") from None
     return path
+
+
+RUST_SOURCE = re.compile(r"\s+at \S+\.rs:\d+\.?\s*$")
+JSON5_AT = re.compile(r"-->\s*(\d+):(\d+).*=\s*(.+)$", re.S)
+SERDE_AT = re.compile(r'msg: "(.*)", location: Some\(Location \{ line: (\d+), column: (\d+)')
+
+
+def config_error(path: Path, message: str) -> str:
+    """``path:line:column: reason`` (or ``path: reason``) from a zenoh configuration error,
+    on one line, without the zenoh source location it ends with.
+
+    >>> config_error(Path("z.json5"), " --> 2:5\\n  |\\n  = expected object at /x/lib.rs:9.")
+    'z.json5:2:5: expected object'
+    >>> config_error(Path("z.json5"), 'JSON error: Message { msg: "unknown field `a`", '
+    ...     'location: Some(Location { line: 1, column: 2 }) } at /x/lib.rs:1.')
+    'z.json5:1:2: unknown field `a`'
+    """
+    text = RUST_SOURCE.sub("", message)
+    if found := JSON5_AT.search(text):
+        line, column, reason = found.groups()
+    elif found := SERDE_AT.search(text):
+        reason, line, column = found.groups()
+    else:
+        return f"{path}: {' '.join(text.split())}"
+    return f"{path}:{line}:{column}: {' '.join(reason.split())}"
 
 
 def base_config(config_file: Path | None) -> zenoh.Config:

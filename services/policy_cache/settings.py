@@ -13,6 +13,7 @@ from services.flags import (
     cache_dir,
     connect_endpoints,
     key_space,
+    refuse,
     zenoh_config,
 )
 from services.session import default_instance
@@ -101,7 +102,7 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
     try:
         config_file = zenoh_config(args.zenoh_config, env)
     except ValueError as exc:
-        p.error(str(exc))
+        refuse(p, str(exc))
     return Settings(
         connect=connect_endpoints(args.zenoh_connect, env),
         keys=key_space(args.site, env),

@@ -27,7 +27,7 @@ from typing import Any
 
 import zenoh
 
-from services.flags import add_client_flags, connect_endpoints, key_space, zenoh_config
+from services.flags import add_client_flags, connect_endpoints, key_space, refuse, zenoh_config
 from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
 from services.simulator.walk import spawn_walkers
@@ -179,5 +179,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         settings = settings_from_args(args, os.environ)
     except ValueError as exc:
-        p.error(str(exc))
+        refuse(p, exc)
     return run(settings)

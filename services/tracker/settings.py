@@ -7,7 +7,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from services.flags import add_client_flags, connect_endpoints, key_space, zenoh_config
+from services.flags import (
+    add_client_flags,
+    connect_endpoints,
+    key_space,
+    refuse,
+    zenoh_config,
+)
 from services.session import TRACKER_LEASE_MS, default_instance
 from shared.keys import ACTIVE, KeySpace, check_id, check_layout_id, pool_name
 
@@ -137,7 +143,7 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
         try:
             ttl = float(env["AISLESIGHT_WORKER_TTL_S"])
         except ValueError:
-            p.error("AISLESIGHT_WORKER_TTL_S must be a number of seconds")
+            refuse(p, "AISLESIGHT_WORKER_TTL_S must be a number of seconds")
     if ttl is not None:
         given["worker_ttl_s"] = ttl
     try:
@@ -154,18 +160,18 @@ def load_settings(argv: Sequence[str] | None, env: Mapping[str, str]) -> Setting
             **given,
         )
     except ValueError as exc:
-        p.error(str(exc))
+        refuse(p, str(exc))
     check(p, settings)
     return settings
 
 
 def check(p: argparse.ArgumentParser, s: Settings) -> None:
-    """Refuse settings out of range (exits through ``p.error``)."""
+    """Refuse settings out of range (exits through :func:`~services.flags.refuse`)."""
     if s.max_held < 1:
-        p.error("--max-held must be >= 1")
+        refuse(p, "--max-held must be >= 1")
     if not s.worker_ttl_s > 0:
-        p.error("--worker-ttl-s must be > 0")
+        refuse(p, "--worker-ttl-s must be > 0")
     if s.lease_ms < 500:
-        p.error("--lease-ms must be >= 500")
+        refuse(p, "--lease-ms must be >= 500")
     if s.handover_grace_s < 0 or s.handover_poses < 1:
-        p.error("--handover-grace-s must be >= 0 and --handover-poses >= 1")
+        refuse(p, "--handover-grace-s must be >= 0 and --handover-poses >= 1")

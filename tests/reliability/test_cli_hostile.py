@@ -189,3 +189,46 @@ def test_an_unwritable_output_is_one_line_and_leaves_nothing(tmp_path: Path) -> 
               str(tmp_path / "goals.csv"), "-o", str(out))  # fmt: skip
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert str(out) in res.stderr and not out.parent.exists()
+
+
+ZENOH_CONFIG_COMMANDS = ("tracker", "policy-cache", "simulate", "gateway", "router")
+"""Every command that takes ``--zenoh-config``."""
+
+
+def test_a_bad_zenoh_config_is_one_line_naming_the_file_and_line(tmp_path: Path) -> None:
+    router = f"tcp/127.0.0.1:{free_port()}"
+    files = {
+        "missing": tmp_path / "missing.json5",
+        "truncated": tmp_path / "truncated.json5",
+        "wrong_type": tmp_path / "wrong.json5",
+        "binary": tmp_path / "binary.json5",
+    }
+    files["truncated"].write_text('{\n  "mode": "client",\n  "connect": {"endpoints": [\n')
+    files["wrong_type"].write_text('{\n  "mode": 3\n}\n')
+    files["binary"].write_bytes(b"\xff\xfe\x00" + random.Random(7).randbytes(500))
+    cases = [(cmd, kind, path) for cmd in ZENOH_CONFIG_COMMANDS for kind, path in files.items()]
+
+    def argv(cmd: str, path: Path) -> list[str]:
+        where = "--zenoh-listen" if cmd == "router" else "--zenoh-connect"
+        return [cmd, "--zenoh-config", str(path), where, router]
+
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(lambda c: run(*argv(c[0], c[2]), timeout_s=30), cases))
+    failures = []
+    for (cmd, kind, path), res in zip(cases, results, strict=True):
+        lines = res.stderr.strip().splitlines()
+        if res.returncode != 2 or len(lines) != 1 or str(path) not in lines[0]:
+            failures.append(f"{cmd} ({kind}): exit {res.returncode}: {res.stderr[-600:]!r}")
+        elif kind in ("truncated", "wrong_type") and f"{path}:" not in lines[0]:
+            failures.append(f"{cmd} ({kind}): the line is not named: {lines[0]!r}")
+        elif ".rs:" in lines[0]:
+            failures.append(f"{cmd} ({kind}): zenoh's source location shown: {lines[0]!r}")
+    assert not failures, "\n".join(failures)
+
+
+def test_a_flag_value_out_of_range_is_one_line_without_the_usage() -> None:
+    res = run("tracker", "--lease-ms", "100", timeout_s=30)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [
+        "python -m services.tracker: error: --lease-ms must be >= 500"
+    ]

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from services.cli.output import write_atomically
 from shared.evaluation.harness import Settings, apply_overrides, make_builder
 from shared.evaluation.report import plot_accuracy, plot_reliability, report_markdown
 from shared.evaluation.suite import (
@@ -162,11 +163,14 @@ def run(args: argparse.Namespace) -> int:
     report["recommended"] = recommended
     args.out.mkdir(parents=True, exist_ok=True)
     text = report_markdown(report, recommended)
-    (args.out / "results.md").write_text(text + "\n", encoding="utf-8")
-    (args.out / "results.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
-    plot_accuracy(report, args.out / "accuracy.png")
+    as_json = json.dumps(report, indent=1) + "\n"
+    write_atomically(args.out / "results.md", lambda t: t.write_text(text + "\n", "utf-8"))
+    write_atomically(args.out / "results.json", lambda t: t.write_text(as_json, "utf-8"))
+    write_atomically(args.out / "accuracy.png", lambda t: plot_accuracy(report, t))
     if report.get("generated"):
-        plot_reliability(report, recommended, args.out / "reliability.png")
+        write_atomically(
+            args.out / "reliability.png", lambda t: plot_reliability(report, recommended, t)
+        )
     print(text)
     print(f"written to {args.out} in {report['seconds']:.1f} s", file=sys.stderr)
     return 0

@@ -34,7 +34,8 @@ def add_parser(sub: Any) -> None:
         "--plot",
         type=Path,
         metavar="FILE.png",
-        help="draw the desire probabilities and the walked path",
+        help="draw the desire probabilities and the walked path (PNG; missing directories "
+        "are created; written whole or not at all)",
     )
     p.add_argument("--plot-worker", metavar="ID", help="worker to plot (default: the first)")
     p.add_argument(
@@ -105,11 +106,21 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
             history.setdefault(row.worker, []).append(est)
             _emit(out, args.format, model, est, row.worker if with_worker else None)
     if args.plot is not None:
+        from services.cli.output import write_atomically
         from shared.plotting import plot_replay
 
         worker = args.plot_worker or next(iter(history), None)
         if worker is None or worker not in history:
             print(f"aislesight replay: no steps to plot for worker {worker!r}", file=sys.stderr)
             return 1
-        plot_replay(model, history[worker], args.plot, title=f"{loaded.layout.name}: {worker}")
+        title = f"{loaded.layout.name}: {worker}"
+        try:
+            args.plot.parent.mkdir(parents=True, exist_ok=True)
+            write_atomically(args.plot, lambda tmp: plot_replay(model, history[worker], tmp, title))
+        except OSError as exc:
+            reason = f"{exc.strerror or exc}" + (f" ({exc.filename})" if exc.filename else "")
+            print(
+                f"aislesight replay: {args.plot}: cannot write the plot: {reason}", file=sys.stderr
+            )
+            return 2
     return 0

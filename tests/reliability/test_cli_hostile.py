@@ -232,3 +232,21 @@ def test_a_flag_value_out_of_range_is_one_line_without_the_usage() -> None:
     assert res.stderr.strip().splitlines() == [
         "python -m services.tracker: error: --lease-ms must be >= 500"
     ]
+
+
+def test_a_plot_goes_into_missing_directories_whole_or_not_at_all(tmp_path: Path) -> None:
+    plot = tmp_path / "no" / "such" / "run.png"
+    res = run_here(["replay", "--layout", str(LAYOUT), "--trajectory", str(TRAJECTORY),
+                    "--plot", str(plot)])  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert plot.read_bytes().startswith(b"\x89PNG")
+    assert [p.name for p in plot.parent.iterdir()] == ["run.png"]  # no temporary left
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a directory")
+    res = run_here(["replay", "--layout", str(LAYOUT), "--trajectory", str(TRAJECTORY),
+                    "--plot", str(blocker / "run.png")])  # fmt: skip
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1, res.stderr
+    assert str(blocker / "run.png") in lines[0] and "cannot write the plot" in lines[0]
+    assert blocker.read_text() == "not a directory"

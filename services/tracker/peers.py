@@ -28,12 +28,12 @@ Out = list[Outgoing]
 def seq_of(payload: bytes) -> int | None:
     """The ``seq`` of an estimate or hand-over payload (``None`` if it has none).
 
-    >>> seq_of(b'{"seq": 7}'), seq_of(b"[]"), seq_of(b"{")
-    (7, None, None)
+    >>> seq_of(b'{"seq": 7}'), seq_of(b"[]"), seq_of(b"{"), seq_of(b"[" * 100_000)
+    (7, None, None, None)
     """
     try:
         seq = json.loads(payload).get("seq")
-    except (ValueError, AttributeError):
+    except (ValueError, AttributeError, RecursionError):  # nested too deeply for the decoder
         return None
     return seq if isinstance(seq, int) else None
 

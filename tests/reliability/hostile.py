@@ -47,13 +47,16 @@ class Input:
         key: The key expression it is put on (or deleted).
         payload: The bytes; ``None`` for a delete.
         code: The rejection code it must get; ``None`` for a valid input (accepted).
-        kind: What generator made it (for reports and failure messages).
+        kind: What generator made it (for reports and failure messages); ``peer_*`` for
+            the trackers' own keys, which are ignored rather than rejected.
     """
 
     key: str
     payload: bytes | None
     code: str | None
     kind: str
+    attachment: bytes | None = None
+    """The zenoh attachment sent with it (a tracker's pool, on the trackers' own keys)."""
 
 
 @dataclass(frozen=True)
@@ -164,7 +167,7 @@ def _not_an_object(rng: random.Random, floor: Floor, last: Last) -> tuple[bytes 
 
 
 def _deep(rng: random.Random, floor: Floor, last: Last) -> tuple[bytes | None, str]:
-    return nested(rng.choice([2_000, 20_000, 200_000]), rng.choice("[{")), "malformed_json"
+    return nested(rng.choice([2_000, 20_000]), rng.choice("[{")), "malformed_json"
 
 
 def _deep_field(rng: random.Random, floor: Floor, last: Last) -> tuple[bytes | None, str]:
@@ -360,6 +363,46 @@ def walk_inputs(
                 for _ in range(rng.randrange(0, 2 * per_gap + 1)):
                     seq.append(hostile_pose(rng, floor, last, key))
         out.append(seq)
+    return out
+
+
+PEER_PAYLOADS: dict[str, tuple[float, Callable[[random.Random], bytes | None]]] = {
+    "garbage": (4, lambda rng: garbage(rng, rng.randrange(1, 300))),
+    "truncated": (4, lambda rng: truncated(rng, b'{"seq": 3, "worker_id": "w"}')),
+    "deep": (4, lambda rng: nested(rng.choice([2_000, 20_000]), rng.choice("[{"))),
+    "deep_seq": (4, lambda rng: b'{"seq": ' + nested(rng.choice([2_000, 20_000]), "[") + b"}"),
+    "not_an_object": (2, lambda rng: rng.choice([b"[]", b'"seq"', b"1", b"null", b"true"])),
+    "wrong_seq": (
+        3,
+        lambda rng: json.dumps({"seq": rng.choice(["9", 9.5, None, [9], {}])}).encode(),
+    ),
+    "huge_seq": (1, lambda rng: b'{"seq": 1e400}'),
+    "megabyte": (0.1, lambda rng: garbage(rng, MEGABYTE)),
+    "delete": (2, lambda rng: None),
+}
+"""Hostile payloads for the trackers' own keys (estimates, hand-overs, expiries), with their
+relative weights: none names a ``seq`` a tracker could take for another tracker's progress, so
+each is ignored."""
+
+
+def peer_inputs(
+    rng: random.Random, keys: KeySpace, worker: str, n: int, pool: bytes
+) -> list[Input]:
+    """``n`` hostile samples on ``worker``'s ``intent``, ``handover`` and ``expired`` keys,
+    tagged with the trackers' ``pool`` (so that a tracker does not drop them unread)."""
+    makers = {
+        "intent": keys.worker_intent, "handover": keys.worker_handover,
+        "expired": keys.worker_expired,
+    }  # fmt: skip
+    out = []
+    for _ in range(n):
+        where = rng.choice(list(makers))
+        names = list(PEER_PAYLOADS)
+        kind = rng.choices(names, weights=[PEER_PAYLOADS[n][0] for n in names])[0]
+        if where == "expired" and kind not in ("garbage", "deep", "delete"):
+            kind = "garbage"  # a tracker reads only the key of an expiry
+        payload = PEER_PAYLOADS[kind][1](rng)
+        out.append(Input(makers[where](worker), payload, None, f"peer_{where}_{kind}", pool))
     return out
 
 

@@ -4,8 +4,9 @@ tracker, gateway), interleaved on the same workers' keys with their valid walks
 the rejection the contract names, on the right key, in order, and the counter of its code
 (tracker, policy cache, gateway metrics) moves by exactly the number sent; nothing else is
 rejected and no internal error is counted; every worker's estimates are exactly ``replay``'s
-for the valid walk; the registered layout and the active one are untouched; queries with odd
-selectors get the answers the contract promises."""
+for the valid walk; hostile samples on the trackers' own keys of those workers (estimates,
+hand-overs, expiries) are ignored without an internal error; the registered layout and the
+active one are untouched; queries with odd selectors get the answers the contract promises."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from typing import Any
 import pytest
 import zenoh
 
-from shared.keys import KeySpace
+from shared.keys import KeySpace, pool_name
 from shared.layout_file import load_layout
 from shared.wire import ErrorReply, decode
 from tests.gateway.support import Stack, stack
@@ -44,6 +45,10 @@ WORKERS = 24
 PER_GAP = 10
 BAD_KEYS = 400
 CACHE_REQUESTS = 1200
+PEER_PER_WORKER = 30
+POOL = pool_name(None).encode()
+"""The attachment of a tracker of the default pool (a tracker reads its peers' keys only
+from trackers of its pool)."""
 K = KeySpace()
 BLOCK = zenoh.CongestionControl.BLOCK
 WINDOW = 512
@@ -97,6 +102,10 @@ def plan() -> dict[str, Any]:
     floor = hostile.Floor.of(load_layout(LAYOUT).layout)
     workers = hostile.odd_worker_ids(rng, WORKERS)
     walks = hostile.walk_inputs(rng, floor, K, workers, ROWS, PER_GAP, padded_every=9)
+    for worker, walk in zip(workers, walks, strict=True):
+        first = next(n for n, i in enumerate(walk) if i.code is None)  # tracked from there on
+        for item in hostile.peer_inputs(rng, K, worker, PEER_PER_WORKER, POOL):
+            walk.insert(rng.randrange(first + 1, len(walk)), item)
     bad_keys = [
         hostile.Input(key, hostile.pose_body(1.0, 5.5, 5.5, 0.0), "bad_key", "bad_worker_id")
         for key in hostile.bad_worker_keys(rng, K, BAD_KEYS)
@@ -117,9 +126,11 @@ def send(session: zenoh.Session, inputs: list[hostile.Input], answered: Callable
             floor = sent - WINDOW // 2
             wait_until("the services to catch up", lambda f=floor: answered() >= f)
         if item.payload is None:
-            session.delete(item.key, congestion_control=BLOCK)
+            session.delete(item.key, congestion_control=BLOCK, attachment=item.attachment)
         else:
-            session.put(item.key, item.payload, congestion_control=BLOCK)
+            session.put(
+                item.key, item.payload, congestion_control=BLOCK, attachment=item.attachment
+            )
 
 
 def test_hostile_inputs_are_each_rejected_and_valid_walks_come_out_as_replay(
@@ -131,6 +142,8 @@ def test_hostile_inputs_are_each_rejected_and_valid_walks_come_out_as_replay(
     inputs: list[hostile.Input] = plan["inputs"]
     workers: list[str] = plan["workers"]
     bad = [i for i in inputs if i.code is not None]
+    peer = [i for i in inputs if i.kind.startswith("peer_")]
+    assert len(peer) == WORKERS * PEER_PER_WORKER
     assert len(bad) >= 10_000
     pose_bad = [i for i in bad if i.key.endswith("/pose")]
     cache_bad = [i for i in bad if not i.key.endswith("/pose")]
@@ -161,9 +174,14 @@ def test_hostile_inputs_are_each_rejected_and_valid_walks_come_out_as_replay(
         "every site-wide rejection", lambda: len(site_wide.items()) >= BAD_KEYS + len(cache_bad)
     )
     valid_per_worker = len(paper_records())
+
+    def estimates(worker: str) -> list[Any]:  # the trackers' own, not the hostile ones
+        items = intents.items(K.worker_intent(worker))
+        return [v for v in items if isinstance(v, dict) and "probabilities" in v]
+
     wait_until(
         "every estimate",
-        lambda: len(intents.items()) >= WORKERS * valid_per_worker,
+        lambda: sum(len(estimates(w)) for w in workers) >= WORKERS * valid_per_worker,
         timeout_s=60,
     )
     elapsed = time.monotonic() - start
@@ -178,7 +196,10 @@ def test_hostile_inputs_are_each_rejected_and_valid_walks_come_out_as_replay(
     assert delta(cache1, cache0, "rejected_") == want_cache
     assert tracker1["internal_errors"] == tracker0["internal_errors"]
     assert cache1["internal_errors"] == cache0["internal_errors"]
-    valid = [i for i in inputs if i.code is None]
+    valid = [i for i in inputs if i.code is None and not i.kind.startswith("peer_")]
+    # hostile estimates, hand-overs and expiries of tracked workers were read and ignored
+    assert tracker1["foreign_intents_for_tracked"] > tracker0["foreign_intents_for_tracked"]
+    assert tracker1["tracks_found_stale"] == tracker0["tracks_found_stale"]
     assert tracker1["poses_accepted"] - tracker0["poses_accepted"] == len(valid)
 
     # per-worker rejections: on the worker's key, in the order sent, with the code promised
@@ -214,7 +235,7 @@ def test_hostile_inputs_are_each_rejected_and_valid_walks_come_out_as_replay(
     # every valid walk came out exactly as replay gives it
     want = paper_records()
     for worker in workers:
-        mine = intents.items(K.worker_intent(worker))
+        mine = estimates(worker)
         assert len(mine) == len(want), worker
         replay_fields_equal(by_seq(mine), want)
 

@@ -2,19 +2,27 @@
 
 File layout (little-endian)::
 
-    b"AISLPOL\\x01"          8 bytes, magic + format version
+    b"AISLPOL\\x01"          8 bytes, magic
     header length             uint32
-    header                    UTF-8 JSON: key, params, goal ids, shapes, dtypes, offsets
+    header                    UTF-8 JSON: format version, key, params, goal ids and cells,
+                              grid shape, shapes, dtypes, offsets
     arrays                    raw bytes, in header order
     sha256                    32 bytes, over everything before it
 
-``q`` and ``v`` are stored as float32 when that changes no decision (same optimal and worst
-action and the same consistency of every action in every state, observations within 1e-4);
-otherwise as float64. ``theta_goal`` is always float64: an incremental rebuild reuses it, and
-its result must equal a cold build's bit for bit. ``reachable`` is bit-packed;
-``region_box`` (what an incremental rebuild needs) is int16. Files are written to a temporary name,
-fsynced and renamed, so a reader never sees a partial file; a file whose checksum or header does
-not verify is reported, never served.
+Format 2 keeps what the online step needs and nothing it can recompute: the values ``v``, the
+orientations ``theta_goal`` and the grid (bit-packed), from which the gains ``q`` are computed
+again on load, exactly as the build computes them (:func:`shared.core.mdp.q_values` over the
+entry rewards of the orientations); ``q`` is stored only when it is not that function of the
+values (tables made some other way). ``v`` is stored as float32 when the gains recomputed
+from the rounded values change no decision (same optimal and worst action and the same
+consistency of every action in every state, observations within 1e-4), checked on every save;
+otherwise as float64, and the gains are then the build's bit for bit. ``theta_goal`` is always
+float64: an incremental rebuild reuses it, and its result must equal a cold build's bit for
+bit. ``reachable`` is bit-packed; ``region_box`` (what an incremental rebuild needs) is int16;
+both ``theta_goal`` and ``region_box`` are zlib-compressed (``COMPRESSED``, lossless).
+Files of format 1 (every gain stored) are reported as another format and rebuilt. Files are
+written to a temporary name, fsynced and renamed, so a reader never sees a partial file; a file
+whose checksum or header does not verify is reported, never served.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ import json
 import os
 import struct
 import tempfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,10 +43,15 @@ import numpy.typing as npt
 from shared.core.actions import Action
 from shared.core.layout import Layout
 from shared.core.params import ModelParams
-from shared.core.policy import PolicyTables
+from shared.core.policy import PolicyTables, gains, gains_per_goal
 
 MAGIC = b"AISLPOL\x01"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+KEY_VERSION = 1
+COMPRESSED = frozenset({"theta_goal", "region_box"})
+"""Arrays stored zlib-compressed (level 1): orientations take few distinct values, neighbouring
+cells share region boxes; both shrink several times, and losslessly."""
+"""Part of every key: files of a new format are found under the same keys (and rebuilt)."""
 OBS_TOL = 1e-4
 
 
@@ -59,7 +73,7 @@ def policy_key(layout: Layout, params: ModelParams) -> str:
         if not (k in KEY_NEUTRAL_FIELDS and v == KEY_NEUTRAL_FIELDS[k])
     }
     h = hashlib.sha256()
-    h.update(f"aislesight-policy-v{FORMAT_VERSION}|".encode())
+    h.update(f"aislesight-policy-v{KEY_VERSION}|".encode())
     h.update(layout.fingerprint().encode())
     h.update(json.dumps(fields, sort_keys=True).encode())
     return h.hexdigest()[:32]
@@ -75,12 +89,13 @@ def float32_is_safe(q: npt.NDArray[np.float64]) -> bool:
     counts as changed unless the float64 gains already tie within a relative 1e-6 (then either
     choice is the same decision). Checked one hypothesis at a time to bound memory.
     """
-    return all(_float32_safe_one(q[g]) for g in range(q.shape[0]))
+    return all(decisions_kept(q[g], q[g].astype(np.float32)) for g in range(q.shape[0]))
 
 
-def _float32_safe_one(q: npt.NDArray[np.float64]) -> bool:
-    """:func:`float32_is_safe` for one hypothesis, ``q`` ``(S, A)``."""
-    q32 = q.astype(np.float32).astype(np.float64)
+def decisions_kept(q: npt.NDArray[np.float64], q32: npt.NDArray[Any]) -> bool:
+    """True when gains ``q32`` (one hypothesis, ``(S, A)``, e.g. rounded) make the same
+    decisions as ``q`` and move no observation by more than ``OBS_TOL``."""
+    q32 = np.asarray(q32, dtype=np.float64)
     scale = np.maximum(1.0, np.abs(q).max(axis=1))
     tie = TIE_REL * scale
     rows = np.arange(q.shape[0])
@@ -104,30 +119,54 @@ def _float32_safe_one(q: npt.NDArray[np.float64]) -> bool:
     return bool(np.abs(obs64 - (q32 - lo32) / spread32).max() <= OBS_TOL)
 
 
+def _compact(tables: PolicyTables) -> bool:
+    """True when the gains are those the values give (:func:`shared.core.policy.gains`), so a
+    file need not hold them."""
+    if tables.free is None or tables.goal_cells is None:
+        return False
+    v = np.asarray(tables.v, dtype=np.float64)
+    rows = gains_per_goal(tables.free, tables.goal_cells, tables.params, v, tables.theta_goal)
+    return all(np.array_equal(row, tables.q[g]) for g, row in enumerate(rows))
+
+
+def _values_float32_safe(tables: PolicyTables) -> bool:
+    """True when gains recomputed from float32-rounded values keep every decision."""
+    assert tables.free is not None and tables.goal_cells is not None
+    v32 = np.asarray(tables.v, dtype=np.float32).astype(np.float64)
+    rows = gains_per_goal(tables.free, tables.goal_cells, tables.params, v32, tables.theta_goal)
+    return all(decisions_kept(tables.q[g], row) for g, row in enumerate(rows))
+
+
 def _encode(tables: PolicyTables, key: str, params: ModelParams) -> list[bytes | memoryview]:
     """The file's parts, in order (the checksum is appended by the writer)."""
-    precision = np.float32 if float32_is_safe(tables.q) else np.float64
-    arrays = {
-        "q": np.ascontiguousarray(tables.q, dtype=precision),
-        "v": np.ascontiguousarray(tables.v, dtype=precision),
-        "theta_goal": np.ascontiguousarray(tables.theta_goal, dtype=np.float64),
-        "reachable": np.packbits(tables.reachable, axis=None),
-    }
+    arrays: dict[str, npt.NDArray[Any]] = {}
+    header: dict[str, Any] = {}
+    if _compact(tables):
+        assert tables.free is not None and tables.goal_cells is not None
+        precision = np.float32 if _values_float32_safe(tables) else np.float64
+        arrays["free"] = np.packbits(tables.free, axis=None)
+        header["grid_shape"] = list(tables.free.shape)
+        header["goal_cells"] = np.asarray(tables.goal_cells).tolist()
+    else:
+        precision = np.float32 if float32_is_safe(tables.q) else np.float64
+        arrays["q"] = np.ascontiguousarray(tables.q, dtype=precision)
+    arrays["v"] = np.ascontiguousarray(tables.v, dtype=precision)
+    arrays["theta_goal"] = np.ascontiguousarray(tables.theta_goal, dtype=np.float64)
+    arrays["reachable"] = np.packbits(tables.reachable, axis=None)
     if tables.region_box is not None:
         arrays["region_box"] = np.ascontiguousarray(tables.region_box, dtype=np.int16)
-    entries, offset = [], 0
+    entries, offset, blobs = [], 0, []
     for name, arr in arrays.items():
-        entries.append(
-            {
-                "name": name,
-                "dtype": arr.dtype.str,
-                "shape": list(arr.shape),
-                "offset": offset,
-                "nbytes": arr.nbytes,
-            }
-        )
-        offset += arr.nbytes
-    header = {
+        blob: bytes | memoryview = arr.reshape(-1).view(np.uint8).data
+        entry = {"name": name, "dtype": arr.dtype.str, "shape": list(arr.shape), "offset": offset}
+        if name in COMPRESSED:
+            blob = zlib.compress(blob, 1)
+            entry["codec"] = "zlib"
+        entry["nbytes"] = len(blob)
+        entries.append(entry)
+        blobs.append(blob)
+        offset += len(blob)
+    header |= {
         "format_version": FORMAT_VERSION,
         "key": key,
         "params": params.as_dict(),
@@ -138,8 +177,7 @@ def _encode(tables: PolicyTables, key: str, params: ModelParams) -> list[bytes |
     }
     head = json.dumps(header, sort_keys=True).encode()
     parts: list[bytes | memoryview] = [MAGIC, struct.pack("<I", len(head)), head]
-    parts += [a.reshape(-1).view(np.uint8).data for a in arrays.values()]
-    return parts
+    return parts + blobs
 
 
 def _read(data: bytes, source: str) -> tuple[dict[str, Any], dict[str, npt.NDArray[Any]]]:
@@ -156,9 +194,11 @@ def _read(data: bytes, source: str) -> tuple[dict[str, Any], dict[str, npt.NDArr
         blob = memoryview(body)[start + n :]
         arrays = {}
         for e in header["arrays"]:
-            raw = blob[e["offset"] : e["offset"] + e["nbytes"]]
+            raw: bytes | memoryview = blob[e["offset"] : e["offset"] + e["nbytes"]]
+            if e.get("codec") == "zlib":
+                raw = zlib.decompress(raw)
             arrays[e["name"]] = np.frombuffer(raw, dtype=e["dtype"]).reshape(e["shape"])
-    except (KeyError, ValueError, TypeError) as exc:
+    except (KeyError, ValueError, TypeError, zlib.error) as exc:
         raise PolicyStoreError(f"{source}: malformed header: {exc}") from None
     if header.get("format_version") != FORMAT_VERSION:
         raise PolicyStoreError(
@@ -172,17 +212,30 @@ def _decode(data: bytes, source: str) -> tuple[PolicyTables, dict[str, Any]]:
     try:
         shape = tuple(header["reachable_shape"])
         reachable = np.unpackbits(arrays["reachable"])[: int(np.prod(shape))].astype(bool)
+        params = ModelParams(**header["params"])
+        v = arrays["v"].astype(np.float64)
+        theta = arrays["theta_goal"].astype(np.float64)
+        free = goal_cells = None
+        if "q" in arrays:
+            q = arrays["q"].astype(np.float64)
+        else:
+            grid = tuple(header["grid_shape"])
+            free = np.unpackbits(arrays["free"])[: int(np.prod(grid))].astype(bool).reshape(grid)
+            goal_cells = np.asarray(header["goal_cells"], dtype=np.int64).reshape(-1, 2)
+            q = gains(free, goal_cells, params, v, theta)
         tables = PolicyTables(
             goal_ids=tuple(header["goal_ids"]),
-            q=arrays["q"].astype(np.float64),
-            v=arrays["v"].astype(np.float64),
+            q=q,
+            v=v,
             reachable=reachable.reshape(shape),
-            theta_goal=arrays["theta_goal"].astype(np.float64),
+            theta_goal=theta,
             iterations=int(header["iterations"]),
-            params=ModelParams(**header["params"]),
+            params=params,
             region_box=arrays["region_box"].copy() if "region_box" in arrays else None,
+            free=free,
+            goal_cells=goal_cells,
         )
-    except (KeyError, ValueError, TypeError) as exc:
+    except (KeyError, ValueError, TypeError, IndexError) as exc:
         raise PolicyStoreError(f"{source}: malformed header: {exc}") from None
     return tables, header
 
@@ -293,6 +346,24 @@ def load_tables(path: str | Path, expect_key: str | None = None) -> PolicyTables
 
 
 @dataclass(frozen=True)
+class StoredFile:
+    """A policy file found and verified (checksum, format, key, goals and states) without
+    decoding its tables (:meth:`PolicyCache.find`).
+
+    Attributes:
+        key: Content address.
+        path: The file.
+        iterations: Value-iteration sweeps of its tables.
+        nbytes: File size.
+    """
+
+    key: str
+    path: Path
+    iterations: int
+    nbytes: int
+
+
+@dataclass(frozen=True)
 class CacheResult:
     """What :meth:`PolicyCache.get_or_build` did.
 
@@ -322,6 +393,24 @@ class PolicyCache:
     def path_for(self, key: str) -> Path:
         """Where the tables of ``key`` live."""
         return self.directory / f"{key}.aislpol"
+
+    def find(self, layout: Layout, params: ModelParams) -> StoredFile | None:
+        """The verified file of ``(layout, params)`` without decoding its tables (the gains are
+        recomputed only when they are needed: :meth:`get_or_build`), or ``None`` when there is
+        none or it does not verify (then :meth:`get_or_build` rebuilds it)."""
+        key = policy_key(layout, params)
+        path = self.path_for(key)
+        try:
+            data = path.read_bytes()
+            header, arrays = _read(data, str(path))
+        except (OSError, PolicyStoreError):
+            return None
+        v = arrays.get("v")
+        if header.get("key") != key or v is None or v.shape != (len(layout.goals), layout.n_states):
+            return None
+        if tuple(header.get("goal_ids", ())) != layout.goal_ids:
+            return None
+        return StoredFile(key, path, int(header.get("iterations", 0)), len(data))
 
     def get_or_build(self, layout: Layout, params: ModelParams, build: Any) -> CacheResult:
         """Load the tables of ``(layout, params)``, or build them with ``build(layout, params)``

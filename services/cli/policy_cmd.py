@@ -89,20 +89,28 @@ def run_build(args: argparse.Namespace) -> int:
         return build_policy_fast(lay, params, progress=bar)
 
     start = time.perf_counter()
-    try:
-        result = cache.get_or_build(loaded.layout, loaded.model, build)
-    finally:
-        bar.close()
+    # a hit reads and verifies the whole file; the gains are recomputed only by their users
+    found = cache.find(loaded.layout, loaded.model)
+    if found is not None:
+        summary = (found.iterations, found.nbytes, found.key, found.path, True)
+    else:
+        try:
+            result = cache.get_or_build(loaded.layout, loaded.model, build)
+        finally:
+            bar.close()
+        if result.rebuilt_reason:
+            print(f"aislesight policy build: rebuilt: {result.rebuilt_reason}", file=sys.stderr)
+        it = result.tables.iterations
+        summary = (it, result.nbytes, result.key, result.path, result.cached)
     seconds = time.perf_counter() - start
-    if result.rebuilt_reason:
-        print(f"aislesight policy build: rebuilt: {result.rebuilt_reason}", file=sys.stderr)
+    iterations, nbytes, key, path, cached = summary
     lay = loaded.layout
     print(f"layout      {lay.name} ({lay.width}x{lay.height}, {lay.n_cells} free cells)")
     print(f"states      {lay.n_states}")
     print(f"goals       {len(lay.goals)}")
-    print(f"iterations  {result.tables.iterations}")
-    print(f"seconds     {seconds:.3f} ({'loaded from cache' if result.cached else 'built'})")
-    print(f"bytes       {result.nbytes}")
-    print(f"key         {result.key}")
-    print(f"file        {result.path}")
+    print(f"iterations  {iterations}")
+    print(f"seconds     {seconds:.3f} ({'loaded from cache' if cached else 'built'})")
+    print(f"bytes       {nbytes}")
+    print(f"key         {key}")
+    print(f"file        {path}")
     return 0

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from shared.core.actions import action_costs, n_actions, slip_matrix
-from shared.core.layout import Layout
+from shared.core.layout import Goal, Layout
 from shared.core.mdp import (
     Progress,
     Solver,
@@ -43,6 +44,10 @@ class PolicyTables:
         region_box: Optional ``(G, C, 4)`` int bounding box ``(x_lo, x_hi, y_lo, y_hi)`` of each
             cell and its shortest-path region to each goal (what an incremental rebuild needs
             to know which orientations a change can reach); ``None`` when not recorded.
+        free: Optional ``(H, W)`` bool grid the tables were built on, and
+        goal_cells: Optional ``(G, 2)`` int ``(x, y)`` goal cells: with them ``q`` is
+            :func:`gains` of ``v`` and ``theta_goal``, so a policy file stores ``v`` and
+            recomputes ``q`` on load (``shared.policy_store``); ``None`` when not recorded.
     """
 
     goal_ids: tuple[str, ...]
@@ -53,6 +58,8 @@ class PolicyTables:
     iterations: int
     params: ModelParams
     region_box: npt.NDArray[np.int16] | None = None
+    free: npt.NDArray[np.bool_] | None = None
+    goal_cells: npt.NDArray[np.int64] | None = None
 
     def __post_init__(self) -> None:
         want = n_actions(self.params.connectivity)
@@ -116,4 +123,50 @@ def build_policy(
         theta_goal=theta,
         iterations=result.iterations,
         params=params,
+        free=layout.free,
+        goal_cells=goal_cell_array(layout),
     )
+
+
+def goal_cell_array(layout: Layout) -> npt.NDArray[np.int64]:
+    """``(G, 2)`` int ``(x, y)`` of every goal, in hypothesis order."""
+    return np.array([g.cell for g in layout.goals], dtype=np.int64).reshape(-1, 2)
+
+
+def grid_layout(free: npt.NDArray[np.bool_], goal_cells: npt.NDArray[np.int64]) -> Layout:
+    """A layout with just the geometry and goals the tables need (names are placeholders)."""
+    goals = tuple(Goal(f"g{i}", (int(x), int(y))) for i, (x, y) in enumerate(goal_cells))
+    return Layout("tables", np.asarray(free, dtype=bool), goals)
+
+
+def gains_per_goal(
+    free: npt.NDArray[np.bool_],
+    goal_cells: npt.NDArray[np.int64],
+    params: ModelParams,
+    v: FloatArray,
+    theta_goal: FloatArray,
+) -> Iterator[FloatArray]:
+    """Each hypothesis' ``(S, A)`` gains of the values ``v`` ``(G, S)``, exactly as
+    :func:`build_policy` computes them (entry rewards of ``theta_goal``, then
+    :func:`q_values`), one at a time to bound memory."""
+    layout = grid_layout(free, goal_cells)
+    r = rewards(layout, params, theta_goal)
+    nxt = next_state_table(layout, params.connectivity)
+    slip = slip_matrix(params.slip_eps, params.connectivity)
+    cost = action_costs(params.connectivity, params.eps_r)
+    for g in range(r.shape[0]):
+        yield q_values(nxt, slip, r[g : g + 1], v[g : g + 1], params.gamma, cost)[0]
+
+
+def gains(
+    free: npt.NDArray[np.bool_],
+    goal_cells: npt.NDArray[np.int64],
+    params: ModelParams,
+    v: FloatArray,
+    theta_goal: FloatArray,
+) -> FloatArray:
+    """``(G, S, A)`` float64: :func:`gains_per_goal` stacked."""
+    q = np.empty((v.shape[0], v.shape[1], n_actions(params.connectivity)))
+    for g, row in enumerate(gains_per_goal(free, goal_cells, params, v, theta_goal)):
+        q[g] = row
+    return q

@@ -37,7 +37,7 @@ from shared.core.mdp import (
 )
 from shared.core.mdp import unreachable_states as unreachable_mask
 from shared.core.params import ModelParams
-from shared.core.policy import PolicyTables
+from shared.core.policy import PolicyTables, goal_cell_array
 from shared.fast import kernels
 from shared.fast.build import orientations, path_summaries
 
@@ -190,6 +190,8 @@ def merge_shards(layout: Layout, params: ModelParams, shards: Sequence[GoalShard
         iterations=it,
         params=params,
         region_box=np.concatenate([s.region_box for s in parts]),
+        free=layout.free,
+        goal_cells=goal_cell_array(layout),
     )
 
 

@@ -90,7 +90,8 @@ def test_cache_builds_once_and_rebuilds_corrupt_files(tmp_path: Path) -> None:
     first = cache.get_or_build(LAY, ModelParams(), build)
     second = cache.get_or_build(LAY, ModelParams(), build)
     assert (first.cached, second.cached, len(calls)) == (False, True, 1)
-    first.path.write_bytes(first.path.read_bytes()[:-1] + b"\x00")
+    data = first.path.read_bytes()
+    first.path.write_bytes(data[:-1] + bytes([data[-1] ^ 0xFF]))  # the checksum no longer fits
     third = cache.get_or_build(LAY, ModelParams(), build)
     assert not third.cached and len(calls) == 2
     assert third.rebuilt_reason is not None and "checksum" in third.rebuilt_reason
@@ -140,8 +141,86 @@ def test_orientations_are_stored_at_full_precision(tmp_path: Path) -> None:
     built = build_policy(LAY, ModelParams())
     save_tables(tmp_path / "t.aislpol", built, "k", ModelParams())
     loaded = load_tables(tmp_path / "t.aislpol")
-    assert loaded.q.dtype == np.float64 and np.array_equal(loaded.q, built.q.astype(np.float32))
     assert np.array_equal(loaded.theta_goal, built.theta_goal)
+    assert loaded.theta_goal.dtype == np.float64
+
+
+def _stored_names(path: Path) -> list[str]:
+    import json
+    import struct
+
+    data = path.read_bytes()
+    (n,) = struct.unpack("<I", data[8:12])
+    return [e["name"] for e in json.loads(data[12 : 12 + n])["arrays"]]
+
+
+def test_the_file_keeps_values_and_recomputes_the_gains(tmp_path: Path) -> None:
+    """Format 2: no gains on disk; on load they are the gains of the stored (float32) values,
+    computed as the build computes them, and every decision is the build's."""
+    from shared.core.policy import gains
+    from shared.policy_store import decisions_kept
+
+    built = build_policy(LAY, ModelParams())
+    n = save_tables(tmp_path / "t.aislpol", built, "k", ModelParams())
+    assert "q" not in _stored_names(tmp_path / "t.aislpol")
+    assert n < built.v.size * 4 + built.theta_goal.size * 8 + 2_000
+    loaded = load_tables(tmp_path / "t.aislpol")
+    v32 = built.v.astype(np.float32).astype(np.float64)
+    assert np.array_equal(loaded.v, v32)
+    assert built.free is not None and built.goal_cells is not None
+    want = gains(built.free, built.goal_cells, ModelParams(), v32, built.theta_goal)
+    assert np.array_equal(loaded.q, want) and not np.array_equal(loaded.q, built.q)
+    assert all(decisions_kept(built.q[g], loaded.q[g]) for g in range(len(LAY.goals)))
+    again = tmp_path / "again.aislpol"
+    save_tables(again, loaded, "k", ModelParams())  # stored tables store to the same bytes
+    assert again.read_bytes() == (tmp_path / "t.aislpol").read_bytes()
+
+
+def test_values_stay_float64_where_rounding_would_change_a_decision(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shared.policy_store as store
+
+    built = build_policy(LAY, ModelParams())
+    monkeypatch.setattr(store, "_values_float32_safe", lambda tables: False)
+    save_tables(tmp_path / "t.aislpol", built, "k", ModelParams())
+    loaded = load_tables(tmp_path / "t.aislpol")
+    assert np.array_equal(loaded.v, built.v) and np.array_equal(loaded.q, built.q)
+
+
+def test_gains_that_are_not_the_values_own_are_stored(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    built = build_policy(LAY, ModelParams())
+    odd = replace(built, q=built.q + 0.5)
+    save_tables(tmp_path / "t.aislpol", odd, "k", ModelParams())
+    assert "q" in _stored_names(tmp_path / "t.aislpol")
+    loaded = load_tables(tmp_path / "t.aislpol")
+    assert np.array_equal(loaded.q, (built.q + 0.5).astype(np.float32))
+    bare = replace(built, free=None, goal_cells=None)
+    save_tables(tmp_path / "b.aislpol", bare, "k", ModelParams())
+    assert "q" in _stored_names(tmp_path / "b.aislpol")
+
+
+def test_a_format_1_file_is_refused_and_rebuilt(tmp_path: Path) -> None:
+    import hashlib
+    import json
+    import struct
+
+    cache = PolicyCache(tmp_path)
+    first = cache.get_or_build(LAY, ModelParams(), lambda lay, params: build_policy(lay, params))
+    data = first.path.read_bytes()
+    (n,) = struct.unpack("<I", data[8:12])
+    header = json.loads(data[12 : 12 + n])
+    header["format_version"] = 1
+    head = json.dumps(header, sort_keys=True).encode()
+    body = data[:8] + struct.pack("<I", len(head)) + head + data[12 + n : -32]
+    first.path.write_bytes(body + hashlib.sha256(body).digest())
+    with pytest.raises(PolicyStoreError, match="format version 1 is not 2"):
+        load_tables(first.path)
+    again = cache.get_or_build(LAY, ModelParams(), lambda lay, params: build_policy(lay, params))
+    assert not again.cached and again.rebuilt_reason is not None
+    assert again.path.read_bytes() == data
 
 
 def test_orientations_load_alone_and_only_from_a_sound_file(tmp_path: Path) -> None:
@@ -166,3 +245,16 @@ def test_orientations_load_alone_and_only_from_a_sound_file(tmp_path: Path) -> N
     path.write_bytes(bytes(tampered))
     with pytest.raises(PolicyStoreError, match="checksum"):
         load_orientations(path, expect_key="k")
+
+
+def test_find_verifies_a_file_without_decoding_it(tmp_path: Path) -> None:
+    cache = PolicyCache(tmp_path)
+    assert cache.find(LAY, ModelParams()) is None
+    built = cache.get_or_build(LAY, ModelParams(), lambda lay, params: build_policy(lay, params))
+    found = cache.find(LAY, ModelParams())
+    assert found is not None and (found.key, found.path) == (built.key, built.path)
+    assert (found.iterations, found.nbytes) == (built.tables.iterations, built.nbytes)
+    assert cache.find(LAY, ModelParams(gamma=0.99)) is None  # another key: not there
+    data = built.path.read_bytes()
+    built.path.write_bytes(data[:100] + bytes([data[100] ^ 1]) + data[101:])
+    assert cache.find(LAY, ModelParams()) is None  # fails its checksum

@@ -2,9 +2,13 @@
 
     .venv/bin/python bench/tracker_load.py [--workers 1000] [--rate-hz 2] [--seconds 10]
                                            [--burst-workers 200] [--trackers 1]
+                                           [--layout MAP] [--goals 10] [--model paper]
 
-Starts a router (``aislesight router``), the policy cache on the paper layout and one or more
-trackers, each its own process on a free loopback port, then runs two phases:
+Starts a router (``aislesight router``), the policy cache on the paper layout (or on
+``--layout``: a layout JSON file, or a Moving AI map by name from
+``$AISLESIGHT_DATA_DIR/maps/movingai/`` with ``--goals`` pick locations and the ``--model``
+profile) and one or more trackers, each its own process on a free loopback port, then runs two
+phases:
 
 1. **Latency.** W workers publish poses at the given rate each, spread evenly over every period
    as a real fleet's samples are. Every worker walks the paper scenario's trajectory at one cell
@@ -15,6 +19,10 @@ trackers, each its own process on a free loopback port, then runs two phases:
    the publisher can (congestion control ``block``, so nothing is dropped on the way). Prints
    the poses per second the tracker processes (from its own counters, published every 0.25 s),
    with the publisher's rate beside it (the tracker cannot go faster than it is fed).
+
+On the paper layout every worker walks the paper scenario (the same few states); on another
+layout each worker walks its own seeded random route over the whole floor (one cell per second,
+mostly straight on, turning at racks and at random), so that the tables are read all over.
 """
 
 from __future__ import annotations
@@ -47,6 +55,7 @@ from shared.wire import PoseSample, encode  # noqa: E402
 KEYS = KeySpace()
 LAYOUT = ROOT / "examples" / "paper" / "layout.json"
 STATS_PERIOD_S = 0.25
+MOVES = ((1, 0), (0, 1), (-1, 0), (0, -1))
 
 
 def free_port() -> int:
@@ -61,6 +70,37 @@ def paper_rows() -> list[tuple[float, float, float]]:
             (float(r["x_m"]), float(r["y_m"]), float(r["heading_rad"]))
             for r in csv.DictReader(handle)
         ]
+
+
+def floor_rows(layout_path: Path, n: int, seed: int) -> list[tuple[float, float, float]]:
+    """A seeded route of ``n`` cell centres over the layout's free cells, one per second:
+    from a random free cell, straight on with probability 0.8 where the next cell is free,
+    else a random free neighbour (heading: the direction of the move)."""
+    from shared.layout_file import load_layout
+
+    layout = load_layout(layout_path).layout
+    rng = np.random.default_rng(seed)
+    cells = layout.cells
+    x, y = (int(v) for v in cells[rng.integers(len(cells))])
+    d = int(rng.integers(4))
+    cs, (ox, oy) = layout.cell_size_m, layout.origin_m
+    rows = []
+    for _ in range(n):
+        free = [k for k, (dx, dy) in enumerate(MOVES) if layout.is_free(x + dx, y + dy)]
+        if free and (d not in free or rng.random() > 0.8):
+            d = int(free[rng.integers(len(free))])
+        dx, dy = MOVES[d]
+        rows.append((ox + (x + 0.5) * cs, oy + (y + 0.5) * cs, float(np.arctan2(dy, dx))))
+        if d in free:
+            x, y = x + dx, y + dy
+    return rows
+
+
+def worker_rows(args: argparse.Namespace, seed: int) -> list[tuple[float, float, float]]:
+    """The route a worker walks: the paper scenario, or a route over ``--layout``'s floor."""
+    if args.layout_file is None:
+        return paper_rows()
+    return floor_rows(Path(args.layout_file), len(paper_rows()), seed)
 
 
 def walk(rows: list[tuple[float, float, float]], rate_hz: float, n: int, seed: int) -> list[bytes]:
@@ -81,12 +121,12 @@ def walk(rows: list[tuple[float, float, float]], rate_hz: float, n: int, seed: i
 class Stack:
     """Router, policy cache and trackers as child processes."""
 
-    def __init__(self, trackers: int, profile: str | None) -> None:
+    def __init__(self, trackers: int, profile: str | None, layout: Path = LAYOUT) -> None:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.cache = tempfile.mkdtemp(prefix="aislesight-bench-")
         py = [sys.executable]
         common = ["--zenoh-connect", self.endpoint]
-        cache_args = ["--cache-dir", self.cache, "--layout", str(LAYOUT)]
+        cache_args = ["--cache-dir", self.cache, "--layout", str(layout)]
         self.procs: list[subprocess.Popen[bytes]] = [
             self._start([*py, "-m", "services.cli", "router", "--zenoh-listen", self.endpoint]),
             self._start([*py, "-m", "services.policy_cache", *cache_args, *common]),
@@ -205,13 +245,13 @@ def raw_latency(session: zenoh.Session, n: int = 2000) -> list[float]:
     return got
 
 
-def warm_up(session: zenoh.Session, watch: Watch) -> None:
+def warm_up(session: zenoh.Session, watch: Watch, args: argparse.Namespace) -> None:
     """One worker until a tracker answers (tables built and loaded)."""
-    rows = paper_rows()
+    rows = worker_rows(args, 99_999)
     deadline = time.perf_counter() + 120
     i = 0
     while watch.estimates == 0 and time.perf_counter() < deadline:
-        x, y, h = rows[i % 5]
+        x, y, h = rows[i % len(rows)]
         pose = PoseSample(t_s=float(i), x_m=x, y_m=y, heading_rad=h)
         session.put(KEYS.worker_pose("warmup"), encode(pose))
         i += 1
@@ -226,7 +266,7 @@ def latency_phase(watch: Watch, endpoint: str, args: argparse.Namespace) -> dict
         out = Path(tmp) / "sent.json"
         cmd = [sys.executable, __file__, "--publish", str(out), "--endpoint", endpoint]
         cmd += ["--workers", str(args.workers), "--rate-hz", str(args.rate_hz)]
-        cmd += ["--seconds", str(args.seconds)]
+        cmd += ["--seconds", str(args.seconds), *layout_flag(args)]
         subprocess.run(cmd, cwd=ROOT, check=True)
         rec = json.loads(out.read_text())
     time.sleep(2.0)
@@ -242,9 +282,10 @@ def publish_paced(endpoint: str, args: argparse.Namespace, out: Path) -> None:
     session = open_session([endpoint], threading.Event())
     assert session is not None
     try:
-        rows = paper_rows()
         ticks = int(args.seconds * args.rate_hz)
-        walks = {f"w{i}": walk(rows, args.rate_hz, ticks, i) for i in range(args.workers)}
+        walks = {
+            f"w{i}": walk(worker_rows(args, i), args.rate_hz, ticks, i) for i in range(args.workers)
+        }
         pubs = {w: session.declare_publisher(KEYS.worker_pose(w)) for w in walks}
         period = 1.0 / args.rate_hz
         sent: list[tuple[str, float, float]] = []
@@ -274,7 +315,7 @@ def throughput_phase(watch: Watch, endpoint: str, args: argparse.Namespace) -> d
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "burst.json"
         cmd = [sys.executable, __file__, "--publish-burst", str(out), "--endpoint", endpoint]
-        cmd += ["--burst-workers", str(args.burst_workers)]
+        cmd += ["--burst-workers", str(args.burst_workers), *layout_flag(args)]
         proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.PIPE)
         target = before + n
         deadline = time.perf_counter() + 180
@@ -306,9 +347,11 @@ def publish_burst(endpoint: str, args: argparse.Namespace, out: Path) -> None:
     session = open_session([endpoint], threading.Event())
     assert session is not None
     try:
-        rows = paper_rows()
-        per_worker = int((len(rows) - 1) * 10)
-        walks = [walk(rows, 10.0, per_worker, 1000 + i) for i in range(args.burst_workers)]
+        per_worker = int((len(paper_rows()) - 1) * 10)
+        walks = [
+            walk(worker_rows(args, 1000 + i), 10.0, per_worker, 1000 + i)
+            for i in range(args.burst_workers)
+        ]
         block = zenoh.CongestionControl.BLOCK
         pubs = [
             session.declare_publisher(KEYS.worker_pose(f"b{i}"), congestion_control=block)
@@ -336,6 +379,14 @@ def main() -> None:
     parser.add_argument("--burst-workers", type=int, default=200)
     parser.add_argument("--trackers", type=int, default=1)
     parser.add_argument("--profile", help="run the first tracker under cProfile, stats to FILE")
+    parser.add_argument(
+        "--layout", help="a layout JSON file, or a Moving AI map's name (default: the paper's)"
+    )
+    parser.add_argument("--goals", type=int, default=10, help="pick locations on a Moving AI map")
+    parser.add_argument(
+        "--model", default="paper", help="the model profile on a Moving AI map (paper, planning)"
+    )
+    parser.add_argument("--layout-file", help=argparse.SUPPRESS)  # internal: the layout used
     parser.add_argument("--publish", type=Path, help=argparse.SUPPRESS)  # internal: publisher
     parser.add_argument("--publish-burst", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
@@ -346,7 +397,40 @@ def main() -> None:
     if args.publish_burst is not None:
         publish_burst(args.endpoint, args, args.publish_burst)
         return
-    stack = Stack(args.trackers, args.profile)
+    with tempfile.TemporaryDirectory() as tmp:
+        layout = bench_layout(args, Path(tmp))
+        args.layout_file = None if layout == LAYOUT else str(layout)
+        run_stack(args, layout)
+
+
+def layout_flag(args: argparse.Namespace) -> list[str]:
+    """The publisher processes' flag naming the layout the workers walk on."""
+    return [] if args.layout_file is None else ["--layout-file", args.layout_file]
+
+
+def bench_layout(args: argparse.Namespace, tmp: Path) -> Path:
+    """The layout file to serve: the paper's, a given file, or a Moving AI map (written to
+    ``tmp`` with ``--goals`` pick locations and the ``--model`` profile)."""
+    if args.layout is None:
+        return LAYOUT
+    given = Path(args.layout)
+    if given.suffix == ".json":
+        return given
+    sys.path.insert(0, str(ROOT / "bench"))
+    from policy_build import warehouse
+
+    from shared.layout_file import ModelSection, save_layout
+
+    layout = warehouse(given.stem, args.goals)
+    if layout is None:
+        raise SystemExit(f"no map {given.stem!r} under $AISLESIGHT_DATA_DIR/maps/movingai/")
+    path = tmp / f"{given.stem}.json"
+    save_layout(layout, path, ModelSection(profile=args.model))
+    return path
+
+
+def run_stack(args: argparse.Namespace, layout: Path) -> None:
+    stack = Stack(args.trackers, args.profile, layout)
     try:
         session = open_session([stack.endpoint], threading.Event())
         assert session is not None
@@ -360,12 +444,15 @@ def main() -> None:
 
 def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> None:
     watch = Watch(session)
-    warm_up(session, watch)
+    warm_up(session, watch, args)
     lat = latency_phase(watch, endpoint, args)
     thr = throughput_phase(watch, endpoint, args)
     watch.close()
     raw_ms = np.array(raw_latency(session)) * 1000
-    print(f"trackers: {args.trackers}")
+    where = "paper layout" if args.layout is None else args.layout
+    if args.layout is not None and not args.layout.endswith(".json"):
+        where += f", {args.goals} goals, model {args.model}"
+    print(f"trackers: {args.trackers}; {where}; load average {os.getloadavg()[0]:.1f}")
     print(
         f"latency phase: {args.workers} workers at {args.rate_hz} Hz for {args.seconds:.0f} s, "
         f"{lat['sent']} poses in {lat['elapsed']:.2f} s "

@@ -22,6 +22,7 @@ from pydantic import (
     StrictStr,
     ValidationError,
 )
+from pydantic_core import to_json
 
 from shared.core.intent import Belief, IntentModel, StepOutcome, Track
 from shared.core.motion import MotionState, Pose
@@ -291,6 +292,10 @@ def _check_required(message: M) -> M:
     return message
 
 
+_validate_pose_json = PoseSample.__pydantic_validator__.validate_json
+"""``PoseSample.model_validate_json`` without its Python wrapper (pydantic's Rust parser)."""
+
+
 def decode_pose(payload: bytes) -> PoseSample:
     """A pose sample, parsed in one pass (the tracker's hot path); a bad payload goes through
     :func:`decode` again so that the error names exactly what is wrong.
@@ -299,10 +304,10 @@ def decode_pose(payload: bytes) -> PoseSample:
         WireError: as :func:`decode`.
     """
     try:
-        pose = PoseSample.model_validate_json(payload)
+        pose: PoseSample = _validate_pose_json(payload)
     except ValueError:
         return decode(PoseSample, payload)
-    if "schema_version" not in pose.model_fields_set:
+    if "schema_version" not in pose.__pydantic_fields_set__:
         raise WireError("invalid_payload", "PoseSample: schema_version: Field required")
     return pose
 
@@ -376,6 +381,61 @@ def track_from_state(state: TrackState, n_goals: int) -> Track:
         step=state.step,
     )
     return Track(motion=state.motion, belief=belief)
+
+
+def encode_estimate(
+    model: IntentModel, step: StepOutcome, *, worker_id: str, layout_id: str, seq: int
+) -> bytes:
+    """``encode(intent_estimate(...))``, byte for byte, without building the models (the
+    tracker's hot path: one call per published estimate).
+
+    The record is assembled in :class:`IntentEstimate`'s field order with every value of the
+    type its field gives it (floats as floats, tuples as lists), and written by pydantic's own
+    JSON writer, which formats numbers exactly as :func:`encode` does. ``seq`` and ``step``
+    are at least 1 and every number finite (the core's invariants, which the models check).
+    """
+    est, track = step.estimate, step.track
+    m, belief, motion = est.motion, track.belief, track.motion
+    goals, names = model.layout.goal_ids, model.state_names
+    cell, nxt, mc = m.cell, m.next_cell, motion.cell
+    last = motion.last_t_s
+    return to_json(
+        {
+            "schema_version": SCHEMA_VERSION,
+            "worker_id": worker_id,
+            "layout_id": layout_id,
+            "seq": seq,
+            "step": est.step,
+            "t_s": float(m.t_s),
+            "detected_t_s": float(m.detected_t_s),
+            "cell": [int(cell[0]), int(cell[1])],
+            "heading": int(m.heading),
+            "next_cell": [int(nxt[0]), int(nxt[1])],
+            "next_heading": int(m.next_heading),
+            "action": m.action.wire_name,
+            "observation": dict(zip(goals, est.observation.tolist(), strict=True)),
+            "consistent": dict(zip(goals, est.consistent.tolist(), strict=True)),
+            "probabilities": dict(zip(names, est.probabilities.tolist(), strict=True)),
+            "most_likely": est.most_likely,
+            "phi": float(est.phi),
+            "track": {
+                "delta": np.asarray(belief.delta, dtype=np.float64).tolist(),
+                "recent": [np.asarray(o, dtype=np.float64).tolist() for o in belief.recent],
+                "step": belief.step,
+                "motion": {
+                    "cell": None if mc is None else [int(mc[0]), int(mc[1])],
+                    "heading": None if motion.heading is None else int(motion.heading),
+                    "since_t_s": float(motion.since_t_s),
+                    "last_t_s": None if last is None else float(last),
+                    "last_x_m": float(motion.last_x_m),
+                    "last_y_m": float(motion.last_y_m),
+                    "ref_x_m": float(motion.ref_x_m),
+                    "ref_y_m": float(motion.ref_y_m),
+                },
+                "resumable": step.resumable,
+            },
+        }
+    )
 
 
 def intent_estimate(

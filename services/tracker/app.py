@@ -60,6 +60,9 @@ from shared.wire import ServiceStats, encode
 log = logging.getLogger("aislesight.tracker")
 SERVICE = "tracker"
 JSON = "application/json"
+JSON_ENCODING = zenoh.Encoding.APPLICATION_JSON
+KEY_EXPR_MEMO = 100_000
+"""At most this many outgoing keys' ``KeyExpr`` are kept (then the memo starts again)."""
 IDLE_WAIT_MIN_S = 0.0002
 IDLE_WAIT_MAX_S = 0.001
 """The loop sleeps when idle: briefly after work (low latency), longer as it stays idle."""
@@ -113,6 +116,7 @@ class TrackerService:
         # what this tracker publishes carries its pool as a zenoh attachment, so that trackers
         # of other pools (pinned to other layouts) never take it for their own workers' state
         self.pool_tag = settings.pool.encode()
+        self._key_exprs: dict[str, zenoh.KeyExpr] = {}
 
     def same_pool(self, sample: zenoh.Sample) -> bool:
         """True when ``sample`` was published by a tracker of this pool."""
@@ -120,11 +124,24 @@ class TrackerService:
         return tag is not None and tag.to_bytes() == self.pool_tag
 
     # --- publishing -----------------------------------------------------------------------
+    def key_expr(self, key: str) -> zenoh.KeyExpr:
+        """The declared-once ``KeyExpr`` of an outgoing key (memoised: a put given a string
+        parses and checks it again, about three times the cost of the put itself)."""
+        try:
+            return self._key_exprs[key]
+        except KeyError:
+            if len(self._key_exprs) >= KEY_EXPR_MEMO:
+                self._key_exprs.clear()
+            found = self._key_exprs[key] = zenoh.KeyExpr(key)
+            return found
+
     def publish(self, out: Iterable[Outgoing]) -> None:
         """Put every outgoing message (estimates then observed for ``pose_to_estimate``)."""
         put, tag, observe = self.session.put, self.pool_tag, self.tracker.latency.observe
+        key_expr, memo = self.key_expr, self._key_exprs
         for o in out:
-            put(o.key, o.body, encoding=JSON, attachment=tag if o.tagged else None)
+            ke = memo.get(o.key) or key_expr(o.key)
+            put(ke, o.body, encoding=JSON_ENCODING, attachment=tag if o.tagged else None)
             if o.t0 is not None:
                 observe(time.perf_counter() - o.t0)
 
@@ -165,6 +182,27 @@ class TrackerService:
                 str(sample.key_expr), put, sample.payload.to_bytes(), time.perf_counter()
             )
         )
+
+    def serve_poses(self, poses: Channel) -> bool:
+        """Handle up to ``POSE_BATCH`` waiting poses (:meth:`on_pose`, with the lookups done
+        once per pass); True if any came. One bad pose never stops the others."""
+        on_pose, publish, put_kind = self.tracker.on_pose, self.publish, zenoh.SampleKind.PUT
+        perf_counter, try_recv = time.perf_counter, poses.try_recv
+        busy = False
+        for _ in range(POSE_BATCH):
+            sample = try_recv()
+            if sample is None:
+                break
+            busy = True
+            try:
+                key, put = str(sample.key_expr), sample.kind == put_kind
+                out = on_pose(key, put, sample.payload.to_bytes(), perf_counter())
+                if out:
+                    publish(out)
+            except Exception:
+                self.tracker.count_internal_error()
+                log.exception("failed to handle a pose")
+        return busy
 
     def on_intent(self, sample: zenoh.Sample) -> None:
         put = sample.kind == zenoh.SampleKind.PUT
@@ -338,12 +376,7 @@ class TrackerService:
             if stalled(now - last_pass):  # the time between passes, not our own work
                 self.safely(t.on_stall, now - last_pass, now)
             busy = drain(sources, CONTROL_BATCH, t.count_internal_error)
-            for _ in range(POSE_BATCH):
-                item = poses.try_recv()
-                if item is None:
-                    break
-                busy = True
-                self.safely(self.on_pose, item)
+            busy = self.serve_poses(poses) or busy
             while not self.fetcher.results.empty():
                 busy = True
                 self.safely(t.on_fetched, self.fetcher.results.get_nowait())

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 from services.tracker.workers import Slot
 from shared.core.intent import IntentModel, advance, new_track
-from shared.wire import PoseSample, encode, intent_estimate
+from shared.wire import PoseSample, encode_estimate
 
 
 class PoseResult(NamedTuple):
@@ -51,15 +51,14 @@ def track_pose(
     if result.rejection is not None:
         return PoseResult(slot, rejected=(result.rejection.code, result.rejection.message))
     seq, latest = (0, None) if slot is None else (slot.seq, slot.latest)
+    if not result.estimates:  # most poses: no step revealed
+        return PoseResult(Slot(result.track, seq, latest))
     bodies: list[bytes] = []
     for step in result.outcomes():
         seq += 1
-        bodies.append(
-            encode(intent_estimate(model, step, worker_id=worker, layout_id=layout_id, seq=seq))
-        )
-        if step.resumable:
-            latest = bodies[-1]
-    return PoseResult(Slot(result.track, seq, latest), tuple(bodies))
+        bodies.append(encode_estimate(model, step, worker_id=worker, layout_id=layout_id, seq=seq))
+    # the last step of a pose is the resumable one
+    return PoseResult(Slot(result.track, seq, bodies[-1]), tuple(bodies))
 
 
 class Held(NamedTuple):

@@ -27,7 +27,7 @@ from services.tracker.peers import Peers
 from services.tracker.settings import Settings
 from services.tracker.stats import COUNTERS, POSE_TO_ESTIMATE_BUCKETS_S, Histogram
 from services.tracker.tracking import Backlog, Held, track_pose
-from services.tracker.workers import Slot, Workers
+from services.tracker.workers import Slot, Tracked, Workers
 from shared.core.carry import carry_track
 from shared.wire import (
     ActiveLayout,
@@ -139,7 +139,21 @@ class Tracker(Peers):
                 self.reject(worker, None, "not_a_put", "a delete is not a pose", key, out)
             return out
         w = self.workers
-        tracked = w.is_tracked(worker)
+        rec = w.record(worker)
+        if rec is not None and self.membership.owns(worker):
+            # the common case, a worker tracked here (never acquiring): straight to the core
+            self.counters["poses_handled"] += 1
+            try:
+                pose = decode_pose(payload)
+            except WireError as exc:
+                self.reject(worker, None, exc.code, exc.message, key, out)
+                return out
+            if self.following.model is None:
+                self.hold(Held(worker, key, pose, payload, t0), out)
+            else:
+                self.track(worker, key, pose, t0, out, rec)
+            return out
+        tracked = rec is not None
         route = route_pose(
             self.membership.owns(worker),
             tracked,
@@ -184,9 +198,18 @@ class Tracker(Peers):
             message = f"no tables yet and {cap} poses already held; dropped"
             self.reject(d.worker, d.pose.t_s, "backlog_full", message, d.key, out)
 
-    def track(self, worker: str, key: str, pose: PoseSample, t0: float, out: Out) -> None:
+    def track(
+        self,
+        worker: str,
+        key: str,
+        pose: PoseSample,
+        t0: float,
+        out: Out,
+        rec: Tracked | None = None,
+    ) -> None:
         """Run one pose through the core and publish every step it reveals (``t0``: when the
-        loop took the pose off its channel, for the ``pose_to_estimate`` histogram).
+        loop took the pose off its channel, for the ``pose_to_estimate`` histogram; ``rec``:
+        the worker's record when the caller has looked it up).
 
         A worker's track (and its ``tracked`` token) starts with its first accepted pose, or
         with a take-over from a state another tracker published."""
@@ -201,9 +224,12 @@ class Tracker(Peers):
             message = f"pose is for layout {pose.layout_id!r}, the active layout is {active!r}"
             self.reject(worker, pose.t_s, "wrong_layout", message, key, out)
             return
-        slot = self.workers.slot(worker)
+        if rec is None:
+            rec = self.workers.record(worker)
+        slot = None if rec is None else rec.slot
         if slot is None and self.workers.is_kept(worker):
             slot = self.take_over(worker, t0, out)
+            rec = self.workers.record(worker)
         result = track_pose(model, active, worker, slot, pose)
         if result.rejected is not None:
             code, message = result.rejected
@@ -211,10 +237,10 @@ class Tracker(Peers):
             return
         assert result.slot is not None
         self.counters["poses_accepted"] += 1
-        if slot is None:
+        if rec is None:
             self.workers.start(worker, result.slot, self.clock())
-        else:
-            self.workers.update(worker, result.slot, self.clock())
+        else:  # Workers.update, without looking the record up again
+            rec.slot, rec.last_seen = result.slot, self.clock()
         if result.estimates:
             out_key = self.keys.worker_intent(worker, self.ns)
             out.extend(Outgoing(out_key, body, True, t0) for body in result.estimates)

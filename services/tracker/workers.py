@@ -84,6 +84,11 @@ class Workers:
         self._tokens_due: dict[str, None] = {}  # tracked workers whose token is not declared
 
     # --- looking up -----------------------------------------------------------------------
+    def record(self, worker: str) -> Tracked | None:
+        """The record of a worker tracked here (its ``slot`` and ``last_seen`` are the pose
+        path's to update), else ``None``."""
+        return self._tracked.get(worker)
+
     def slot(self, worker: str) -> Slot | None:
         """The state of a worker tracked here, else ``None``."""
         rec = self._tracked.get(worker)

@@ -3,6 +3,7 @@
     .venv/bin/python bench/tracker_load.py [--workers 1000] [--rate-hz 2] [--seconds 10]
                                            [--burst-workers 200] [--trackers 1]
                                            [--layout MAP] [--goals 10] [--model paper]
+                                           [--baseline DIR]
 
 Starts a router (``aislesight router``), the policy cache on the paper layout (or on
 ``--layout``: a layout JSON file, or a Moving AI map by name from
@@ -19,6 +20,10 @@ phases:
    the publisher can (congestion control ``block``, so nothing is dropped on the way). Prints
    the poses per second the tracker processes (from its own counters, published every 0.25 s),
    with the publisher's rate beside it (the tracker cannot go faster than it is fed).
+
+With ``--baseline DIR`` (another checkout of the project) the whole run is made twice on the
+same machine, first with the trackers of ``DIR`` (the router, policy cache and publishers are
+this tree's both times), then with this tree's, and the ratios are printed.
 
 On the paper layout every worker walks the paper scenario (the same few states); on another
 layout each worker walks its own seeded random route over the whole floor (one cell per second,
@@ -121,7 +126,10 @@ def walk(rows: list[tuple[float, float, float]], rate_hz: float, n: int, seed: i
 class Stack:
     """Router, policy cache and trackers as child processes."""
 
-    def __init__(self, trackers: int, profile: str | None, layout: Path = LAYOUT) -> None:
+    def __init__(
+        self, trackers: int, profile: str | None, layout: Path = LAYOUT, tree: Path = ROOT
+    ) -> None:
+        self.tree = tree  # the checkout the trackers run from (another one: a baseline)
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.cache = tempfile.mkdtemp(prefix="aislesight-bench-")
         py = [sys.executable]
@@ -132,7 +140,8 @@ class Stack:
             self._start([*py, "-m", "services.policy_cache", *cache_args, *common]),
         ]
         self.procs += [
-            self._start(self.tracker_cmd(i, profile if i == 0 else None)) for i in range(trackers)
+            self._start(self.tracker_cmd(i, profile if i == 0 else None), tree)
+            for i in range(trackers)
         ]
 
     def tracker_cmd(self, i: int, profile: str | None = None) -> list[str]:
@@ -144,14 +153,14 @@ class Stack:
 
     def restart_tracker(self, i: int) -> subprocess.Popen[bytes]:
         """Start tracker ``bench-t{i}`` again (after it was killed)."""
-        proc = self._start(self.tracker_cmd(i))
+        proc = self._start(self.tracker_cmd(i), self.tree)
         self.procs[2 + i] = proc
         return proc
 
     @staticmethod
-    def _start(cmd: list[str]) -> subprocess.Popen[bytes]:
+    def _start(cmd: list[str], tree: Path = ROOT) -> subprocess.Popen[bytes]:
         env = dict(os.environ, AISLESIGHT_LOG_LEVEL="WARNING")
-        return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL)
+        return subprocess.Popen(cmd, cwd=tree, env=env, stdout=subprocess.DEVNULL)
 
     def stop(self) -> None:
         for p in reversed(self.procs):
@@ -386,6 +395,11 @@ def main() -> None:
     parser.add_argument(
         "--model", default="paper", help="the model profile on a Moving AI map (paper, planning)"
     )
+    parser.add_argument(
+        "--baseline",
+        help="another checkout (e.g. `git worktree add DIR main`): its trackers are measured "
+        "first, then this tree's, and the ratios printed",
+    )
     parser.add_argument("--layout-file", help=argparse.SUPPRESS)  # internal: the layout used
     parser.add_argument("--publish", type=Path, help=argparse.SUPPRESS)  # internal: publisher
     parser.add_argument("--publish-burst", type=Path, help=argparse.SUPPRESS)
@@ -400,7 +414,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         layout = bench_layout(args, Path(tmp))
         args.layout_file = None if layout == LAYOUT else str(layout)
-        run_stack(args, layout)
+        if args.baseline is None:
+            run_stack(args, layout)
+            return
+        base = run_stack(args, layout, Path(args.baseline).resolve(), "baseline")
+        ours = run_stack(args, layout, ROOT, "this tree")
+        print(f"this tree / baseline ({args.baseline}), measured in this run:")
+        print(f"  burst throughput: {ours['rate'] / base['rate']:.2f}x")
+        for q in ("p50", "p99"):
+            print(f"  pose -> estimate {q}: {ours[q] / base[q]:.2f}x (lower is better)")
 
 
 def layout_flag(args: argparse.Namespace) -> list[str]:
@@ -429,20 +451,26 @@ def bench_layout(args: argparse.Namespace, tmp: Path) -> Path:
     return path
 
 
-def run_stack(args: argparse.Namespace, layout: Path) -> None:
-    stack = Stack(args.trackers, args.profile, layout)
+def run_stack(
+    args: argparse.Namespace, layout: Path, tree: Path = ROOT, label: str = ""
+) -> dict[str, float]:
+    """One stack (its trackers run from ``tree``), both phases; the figures printed and
+    returned."""
+    if label:
+        print(f"--- trackers from {label} ({tree})")
+    stack = Stack(args.trackers, args.profile, layout, tree)
     try:
         session = open_session([stack.endpoint], threading.Event())
         assert session is not None
         try:
-            report(session, stack.endpoint, args)
+            return report(session, stack.endpoint, args)
         finally:
             session.close()  # type: ignore[no-untyped-call]
     finally:
         stack.stop()
 
 
-def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> None:
+def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> dict[str, float]:
     watch = Watch(session)
     warm_up(session, watch, args)
     lat = latency_phase(watch, endpoint, args)
@@ -475,8 +503,11 @@ def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> N
     )
     print(
         f"  processed by the tracker(s): {thr['received']} ({thr['sent'] - thr['received']} "
-        f"missing), {thr['rate']:.0f} poses/s; floor 5,000: {thr['rate'] / 5000:.2f}x"
+        f"missing), {thr['rate']:.0f} poses/s; floor 35,000: {thr['rate'] / 35000:.2f}x"
     )
+    if args.workers == 1000 and args.rate_hz == 2.0:
+        print(f"  p99 at 1,000 workers x 2 Hz against the 2 ms floor: {p99 / 2.0:.2f}x")
+    return {"rate": thr["rate"], "p50": p50, "p99": p99}
 
 
 if __name__ == "__main__":

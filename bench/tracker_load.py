@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gc
 import json
 import os
 import shutil
@@ -473,8 +474,15 @@ def run_stack(
 def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> dict[str, float]:
     watch = Watch(session)
     warm_up(session, watch, args)
-    lat = latency_phase(watch, endpoint, args)
-    thr = throughput_phase(watch, endpoint, args)
+    # this process only records arrivals: keep the cyclic collector's passes over what it has
+    # recorded so far out of the latencies it measures
+    gc.freeze()
+    gc.disable()
+    try:
+        lat = latency_phase(watch, endpoint, args)
+        thr = throughput_phase(watch, endpoint, args)
+    finally:
+        gc.enable()
     watch.close()
     raw_ms = np.array(raw_latency(session)) * 1000
     where = "paper layout" if args.layout is None else args.layout

@@ -34,6 +34,7 @@ publishing what the handlers of :class:`services.tracker.service.Tracker` return
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import queue
@@ -369,6 +370,11 @@ class TrackerService:
         """The serving loop: control channels, then poses, then fetch results and the live
         trackers' replies, sweeps, stats and pending tokens, until ``stop`` is set."""
         t = self.tracker
+        # what was set up (modules, models, declarations) lives as long as the process: out
+        # of the cyclic collector's full passes, each of which otherwise walks all of it
+        # (~20 ms, a pose -> estimate latency spike) although poses and estimates are freed
+        # by reference counting
+        gc.freeze()
         next_stats = next_check = last_pass = self.clock()
         idle_wait = IDLE_WAIT_MIN_S
         while not stop.is_set():
@@ -380,6 +386,7 @@ class TrackerService:
             while not self.fetcher.results.empty():
                 busy = True
                 self.safely(t.on_fetched, self.fetcher.results.get_nowait())
+                gc.freeze()  # the new tables' objects: see ``serve``
             busy = self.drain_prefill() or busy
             now = self.clock()
             if now >= next_check:

@@ -11,12 +11,15 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from shared.core.layout import BoolGrid, Goal
+from shared.importers.text import read_text
 
 COLUMNS = ("id", "x_m", "y_m")
 
@@ -97,7 +100,7 @@ def parse_goals_csv(text: str, source: str = "<goals>") -> list[GoalPoint]:
         )
     points: list[GoalPoint] = []
     seen: dict[str, int] = {}
-    for record in reader:
+    for record in _records(reader, source):
         line = reader.line_num
         if None in record or any(record.get(c) is None for c in COLUMNS):
             raise GoalsFileError(f"{source}:{line}: row does not have the header's columns")
@@ -117,15 +120,18 @@ def parse_goals_csv(text: str, source: str = "<goals>") -> list[GoalPoint]:
     return points
 
 
+def _records(reader: csv.DictReader[str], source: str) -> Iterator[dict[str | Any, Any]]:
+    """The reader's rows; a row the csv module cannot split (a NUL byte) names its line."""
+    try:
+        yield from reader
+    except csv.Error as exc:
+        raise GoalsFileError(f"{source}:{reader.line_num}: {exc}") from None
+
+
 def read_goals_csv(path: str | Path) -> list[GoalPoint]:
     """Read a goals CSV file; see :func:`parse_goals_csv`."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) else str(exc)
-        raise GoalsFileError(f"{p}: cannot read goals file: {reason or exc}") from None
-    return parse_goals_csv(text, str(p))
+    return parse_goals_csv(read_text(p, "goals file", GoalsFileError, "utf-8-sig"), str(p))
 
 
 def nearest_free_cell(free: BoolGrid, cell: tuple[int, int]) -> tuple[int, int]:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from shared.core.layout import BoolGrid
+from shared.importers.text import read_text
 
 FREE_CHARS = frozenset(".GS")
 BLOCKED_CHARS = frozenset("@OTW")
@@ -31,7 +32,9 @@ def _header(lines: list[str], source: str) -> tuple[int, int]:
             )
         fields[key] = value.strip()
     if len(lines) < 4:
-        raise MovingAiMapError(f"{source}: header is incomplete (need type, height, width, map)")
+        raise MovingAiMapError(
+            f"{source}:{len(lines) + 1}: header is incomplete (need type, height, width, map)"
+        )
     sizes = []
     for line_no, key in ((2, "height"), (3, "width")):
         try:
@@ -96,9 +99,4 @@ def read_movingai_map(path: str | Path) -> BoolGrid:
         MovingAiMapError: when the file cannot be read or parsed.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) else str(exc)
-        raise MovingAiMapError(f"{p}: cannot read map file: {reason or exc}") from None
-    return parse_movingai_map(text, str(p))
+    return parse_movingai_map(read_text(p, "map file", MovingAiMapError), str(p))

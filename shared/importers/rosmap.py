@@ -25,6 +25,7 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 
 from shared.core.layout import BoolGrid
+from shared.importers.text import read_text
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -101,6 +102,22 @@ def _negate(raw: dict[str, object], source: str) -> bool:
     return bool(value)
 
 
+def yaml_line(exc: yaml.YAMLError, text: str) -> int:
+    """The 1-based line a YAML error points at (the first line when it points nowhere)."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    if mark is not None:
+        return int(mark.line) + 1
+    position = getattr(exc, "position", None)  # a reader error: a character YAML refuses
+    return text.count("\n", 0, position) + 1 if isinstance(position, int) else 1
+
+
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """A YAML error's reason on one line, without the excerpt PyYAML draws under it."""
+    problem = getattr(exc, "problem", None) or getattr(exc, "reason", None) or str(exc)
+    context = getattr(exc, "context", None)
+    return " ".join(f"{problem}{f' ({context})' if context else ''}".split())
+
+
 def parse_map_yaml(
     text: str, source: str = "<map.yaml>", base_dir: Path | None = None
 ) -> RosMapMeta:
@@ -120,7 +137,9 @@ def parse_map_yaml(
     try:
         raw: object = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise RosMapError(f"{source}: not valid YAML: {exc}") from None
+        raise RosMapError(
+            f"{source}:{yaml_line(exc, text)}: not valid YAML: {yaml_problem(exc)}"
+        ) from None
     if not isinstance(raw, dict):
         raise RosMapError(f"{source}: expected 'key: value' lines, got {type(raw).__name__}")
     missing = [k for k in REQUIRED_KEYS if k not in raw]
@@ -152,12 +171,7 @@ def parse_map_yaml(
 def read_map_yaml(path: str | Path) -> RosMapMeta:
     """Read a ``map.yaml``; the image path is resolved against the yaml's folder."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) else str(exc)
-        raise RosMapError(f"{p}: cannot read map yaml: {reason or exc}") from None
-    return parse_map_yaml(text, str(p), p.parent)
+    return parse_map_yaml(read_text(p, "map yaml", RosMapError), str(p), p.parent)
 
 
 def _pgm_tokens(data: bytes, count: int, source: str) -> tuple[list[bytes], int]:

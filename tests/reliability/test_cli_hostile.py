@@ -9,6 +9,7 @@ import contextlib
 import io
 import json
 import random
+import re
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -23,6 +24,10 @@ from tests.integration.support import LAYOUT, ROOT, TRAJECTORY, child_env, free_
 KINDS = ("missing", "empty", "truncated", "binary", "wrong_format")
 MAP = "type octile\nheight 3\nwidth 4\nmap\n....\n.@@.\n....\n"
 GOALS = "id,x_m,y_m\nn,1.5,2.5\ns,2.5,0.5\n"
+ROS_YAML = (
+    "image: map.pgm\nresolution: 0.5\norigin: [0.0, 0.0, 0.0]\n"
+    "occupied_thresh: 0.65\nfree_thresh: 0.196\nnegate: 0\n"
+)
 
 
 def bad_file(folder: Path, kind: str, good: str, suffix: str, other: str) -> Path:
@@ -63,7 +68,7 @@ def run_here(argv: list[str]) -> subprocess.CompletedProcess[str]:
 
 IN_PROCESS = {
     "replay --layout", "replay --trajectory", "layout import MAP", "layout import --goals",
-    "policy build",
+    "layout import map.yaml", "policy build",
 }  # fmt: skip
 """Commands that never serve, run in this process (the others start a process each: they
 would go on serving if they accepted the file)."""
@@ -87,6 +92,10 @@ def commands(folder: Path) -> dict[str, tuple[str, object]]:
                                               str(out / "l.json")]),
         "layout import --goals": (GOALS, lambda f: ["layout", "import", str(folder / "map.map"),
                                                      "--goals", f, "-o", str(out / "l.json")]),
+        "layout import map.yaml": (ROS_YAML, lambda f: ["layout", "import", f, "--goals",
+                                                        str(folder / "goals.csv"),
+                                                        "--cell-size", "0.5", "-o",
+                                                        str(out / "l.json")]),
         "policy build": (layout, lambda f: ["policy", "build", f, "--cache-dir", str(out / "c"),
                                             "--no-progress"]),
         "simulate --layout": (layout, lambda f: ["simulate", "--layout", f, "--zenoh-connect",
@@ -110,6 +119,7 @@ SUFFIX = {
     "replay --trajectory": (".csv", '{"t_s": 1}'),
     "layout import MAP": (".map", "id,x_m,y_m\n"),
     "layout import --goals": (".csv", '{"goals": []}'),
+    "layout import map.yaml": (".yaml", MAP),
     "policy build": (".json", "type octile\n"),
     "simulate --layout": (".json", "[1, 2]"),
     "up --layout": (".json", '{"grid": 3}'),
@@ -123,8 +133,18 @@ SUFFIX = {
 LINED = {
     "replay --layout", "replay --trajectory", "policy build", "simulate --layout",
     "up --layout", "policy-cache --layout", "gateway --config", "layout import MAP",
+    "layout import --goals", "layout import map.yaml",
 }  # fmt: skip
 """Commands whose loader names the line of a truncated or binary file."""
+
+
+def named_line(path: Path, message: str) -> bool:
+    """True when ``message`` names a line of ``path``: ``PATH:LINE``, or ``PATH: ...`` with
+    ``line N`` in the reason (the JSON decoder's own words)."""
+    path_line = re.escape(str(path)) + r":\d+"
+    return re.search(path_line, message) is not None or (
+        str(path) in message and re.search(r"\bline \d+", message) is not None
+    )
 
 
 def test_every_command_refuses_every_bad_file_in_one_line(tmp_path: Path) -> None:
@@ -152,7 +172,7 @@ def test_every_command_refuses_every_bad_file_in_one_line(tmp_path: Path) -> Non
             problem = f"{len(lines)} lines"
         elif str(path) not in lines[0]:
             problem = "the file is not named"
-        elif kind in ("truncated", "binary") and name in LINED and f"{path}:" not in lines[0]:
+        elif kind in ("truncated", "binary") and name in LINED and not named_line(path, lines[0]):
             problem = "the line is not named"
         if problem:
             failures.append(f"{name} ({kind}): {problem}: {res.stderr[-600:]!r}")
@@ -219,7 +239,7 @@ def test_a_bad_zenoh_config_is_one_line_naming_the_file_and_line(tmp_path: Path)
         lines = res.stderr.strip().splitlines()
         if res.returncode != 2 or len(lines) != 1 or str(path) not in lines[0]:
             failures.append(f"{cmd} ({kind}): exit {res.returncode}: {res.stderr[-600:]!r}")
-        elif kind in ("truncated", "wrong_type") and f"{path}:" not in lines[0]:
+        elif kind in ("truncated", "wrong_type") and not named_line(path, lines[0]):
             failures.append(f"{cmd} ({kind}): the line is not named: {lines[0]!r}")
         elif ".rs:" in lines[0]:
             failures.append(f"{cmd} ({kind}): zenoh's source location shown: {lines[0]!r}")

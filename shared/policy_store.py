@@ -32,6 +32,7 @@ import json
 import os
 import struct
 import tempfile
+import time
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -312,6 +313,12 @@ def save_tables(path: str | Path, tables: PolicyTables, key: str, params: ModelP
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, target)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        if exc.filename is not None:
+            raise
+        # a failed write names no file ("[Errno 28] No space left on device"): name it
+        raise type(exc)(exc.errno, exc.strerror, str(target)) from exc
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -384,11 +391,37 @@ class CacheResult:
     rebuilt_reason: str | None = None
 
 
+TEMPORARY_GLOB = ".*.aislpol.*"
+"""The temporary files of :func:`save_tables` (``.<key>.aislpol.<random>``)."""
+STALE_TEMPORARY_S = 60.0
+"""A temporary file not modified for this long belongs to a write that never finished."""
+
+
 class PolicyCache:
     """Content-addressed policy files in one directory (``<key>.aislpol``)."""
 
     def __init__(self, directory: str | Path) -> None:
         self.directory = Path(directory)
+
+    def remove_stale_temporaries(
+        self, older_than_s: float = STALE_TEMPORARY_S, now: float | None = None
+    ) -> list[Path]:
+        """Remove the temporary files of writes that never finished (a writer killed
+        mid-write) and not modified for ``older_than_s`` seconds before ``now`` (default: the
+        wall clock). A write in progress, in this process or another one sharing the directory,
+        keeps its file fresh and is left alone; a writer stalled for longer loses its file, and
+        its rename then fails and is reported as its own failure. Table files are never
+        touched. Returns the files removed (one that cannot be removed is skipped)."""
+        limit = (time.time() if now is None else now) - older_than_s
+        removed = []
+        for path in sorted(self.directory.glob(TEMPORARY_GLOB)):
+            try:
+                if path.is_file() and path.stat().st_mtime < limit:
+                    path.unlink()
+                    removed.append(path)
+            except OSError:
+                continue
+        return removed
 
     def path_for(self, key: str) -> Path:
         """Where the tables of ``key`` live."""

@@ -423,6 +423,8 @@ class PolicyCacheService:
     # --- start-up and loop --------------------------------------------------------------
     def preload(self) -> None:
         """Re-register saved layouts, then register (and activate the last of) the flags'."""
+        for path in self.cache.remove_stale_temporaries():
+            log.info("removed %s, left by a write that never finished", path)
         for layout_id in self.registry.load_from_disk():
             reg = self.registry.get(layout_id)
             assert reg is not None

@@ -164,6 +164,7 @@ def test_a_file_size_limit_fails_the_build_clearly(tmp_path: Path) -> None:
         )
         print(f"big-1: failed build: {failed[-1]['message']}")
         assert "File too large" in failed[-1]["message"]
+        assert str(tmp_path / "cache") in failed[-1]["message"]  # the file is named
         assert not list((tmp_path / "cache").glob(".*.aislpol.*")), "a temporary file was left"
         still_serving(st)
         assert st.procs["pc"].popen.poll() is None

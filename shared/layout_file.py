@@ -195,8 +195,27 @@ def doc_from_layout(layout: Layout, model: ModelSection | None = None) -> Layout
     )
 
 
-def parse_layout_json(text: str, source: str = "<layout>") -> LoadedLayout:
-    """Parse layout JSON text; errors name ``source`` and the problem."""
+def integral(value: Any) -> Any:
+    """``value`` (decoded JSON) with every integral float made an int, as JSON Schema counts
+    them (``1.0`` is an integer); nothing else changes.
+
+    >>> integral({"cell": [1.0, 2], "m": 1.5, "ok": True})
+    {'cell': [1, 2], 'm': 1.5, 'ok': True}
+    """
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    if isinstance(value, list):
+        return [integral(v) for v in value]
+    if isinstance(value, dict):
+        return {k: integral(v) for k, v in value.items()}
+    return value
+
+
+def parse_layout_doc(text: str, source: str = "<layout>") -> LayoutDoc:
+    """Parse layout JSON text into its document, as strictly as ``docs/layout.schema.json``
+    reads it: no value is coerced (``"1"`` and ``true`` are no numbers, ``1.5`` is no
+    integer), an integral number is an integer (``1.0``). Errors name ``source``, each field
+    (``goals.0.cell.0``) and the problem."""
     try:
         raw: Any = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -204,12 +223,21 @@ def parse_layout_json(text: str, source: str = "<layout>") -> LoadedLayout:
     except RecursionError:
         raise LayoutFileError(f"{source}: not valid JSON: nested too deeply") from None
     try:
-        doc = LayoutDoc.model_validate(raw)
+        return LayoutDoc.model_validate_json(json.dumps(integral(raw)), strict=True)
+    except RecursionError:
+        raise LayoutFileError(f"{source}: not valid JSON: nested too deeply") from None
     except ValidationError as exc:
         problems = "; ".join(
             f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in exc.errors()
         )
         raise LayoutFileError(f"{source}: {problems}") from None
+
+
+def parse_layout_json(text: str, source: str = "<layout>") -> LoadedLayout:
+    """Parse layout JSON text (:func:`parse_layout_doc`, then the layout's own rules: grid
+    characters, goals on free cells, parameter ranges); errors name ``source`` and the
+    problem."""
+    doc = parse_layout_doc(text, source)
     try:
         return layout_from_doc(doc)
     except ValueError as exc:

@@ -342,9 +342,13 @@ class PolicyCacheService:
         from shared.fast.shards import build_policy_sharded
 
         progress = self._progress(reg)
-        seed, old = self._seed_for(reg)
         start = time.perf_counter()
-        if seed is None or old is None:
+        # tables on disk are served as they are: verified, their gains never recomputed here
+        found = self.cache.find(reg.loaded.layout, reg.loaded.model)
+        seed, old = (None, None) if found is not None else self._seed_for(reg)
+        if found is not None:
+            key, path, cached, reason, message = found.key, found.path, True, None, ""
+        elif seed is None or old is None:
             processes = self.settings.build_processes
 
             def cold(lay: Layout, params: ModelParams) -> PolicyTables:
@@ -353,28 +357,36 @@ class PolicyCacheService:
                 return build_policy_fast(lay, params, progress=progress)
 
             result = self.cache.get_or_build(reg.loaded.layout, reg.loaded.model, cold)
-            message = ""
+            key, path, cached, reason, message = (
+                result.key, result.path, result.cached, result.rebuilt_reason, ""
+            )  # fmt: skip
         else:
             result = self.cache.get_or_build(
                 reg.loaded.layout,
                 reg.loaded.model,
                 lambda lay, params: rebuild(seed.layout, old, lay, params, progress),
             )
+            key, path, cached, reason = (
+                result.key,
+                result.path,
+                result.cached,
+                result.rebuilt_reason,
+            )
             message = incremental_message(seed, reg)
         seconds = time.perf_counter() - start
-        if result.rebuilt_reason:
-            log.warning("rebuilt %s: %s", reg.layout_id, result.rebuilt_reason)
-        data = result.path.read_bytes()
-        ready = Ready(result.key, data, result.cached, seconds, "" if result.cached else message)
+        if reason:
+            log.warning("rebuilt %s: %s", reg.layout_id, reason)
+        data = path.read_bytes()
+        ready = Ready(key, data, cached, seconds, "" if cached else message)
         self.registry.set_ready(reg.layout_id, ready)
-        self.seeds.add(Seed(reg.layout_id, reg.loaded.layout, result.key), reg.loaded.model)
-        self.count("builds_done" if not result.cached else "loaded_from_disk")
+        self.seeds.add(Seed(reg.layout_id, reg.loaded.layout, key), reg.loaded.model)
+        self.count("builds_done" if not cached else "loaded_from_disk")
         if ready.message:
             self.count("builds_incremental")
         log.info(
             "tables of %s ready (%s, %d bytes, %.3f s)",
             reg.layout_id,
-            "loaded from disk" if result.cached else ready.message or "built",
+            "loaded from disk" if cached else ready.message or "built",
             len(data),
             seconds,
         )

@@ -25,6 +25,7 @@ from shared.core.mdp import (
 from shared.core.params import ModelParams
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +140,22 @@ def grid_layout(free: npt.NDArray[np.bool_], goal_cells: npt.NDArray[np.int64]) 
     return Layout("tables", np.asarray(free, dtype=bool), goals)
 
 
+def _gain_inputs(
+    free: npt.NDArray[np.bool_],
+    goal_cells: npt.NDArray[np.int64],
+    params: ModelParams,
+    theta_goal: FloatArray,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
+    """``(next_state, slip, r, action_cost)`` of :func:`build_policy` for the grid and goals."""
+    layout = grid_layout(free, goal_cells)
+    return (
+        next_state_table(layout, params.connectivity),
+        slip_matrix(params.slip_eps, params.connectivity),
+        rewards(layout, params, theta_goal),
+        action_costs(params.connectivity, params.eps_r),
+    )
+
+
 def gains_per_goal(
     free: npt.NDArray[np.bool_],
     goal_cells: npt.NDArray[np.int64],
@@ -149,11 +166,7 @@ def gains_per_goal(
     """Each hypothesis' ``(S, A)`` gains of the values ``v`` ``(G, S)``, exactly as
     :func:`build_policy` computes them (entry rewards of ``theta_goal``, then
     :func:`q_values`), one at a time to bound memory."""
-    layout = grid_layout(free, goal_cells)
-    r = rewards(layout, params, theta_goal)
-    nxt = next_state_table(layout, params.connectivity)
-    slip = slip_matrix(params.slip_eps, params.connectivity)
-    cost = action_costs(params.connectivity, params.eps_r)
+    nxt, slip, r, cost = _gain_inputs(free, goal_cells, params, theta_goal)
     for g in range(r.shape[0]):
         yield q_values(nxt, slip, r[g : g + 1], v[g : g + 1], params.gamma, cost)[0]
 
@@ -165,8 +178,6 @@ def gains(
     v: FloatArray,
     theta_goal: FloatArray,
 ) -> FloatArray:
-    """``(G, S, A)`` float64: :func:`gains_per_goal` stacked."""
-    q = np.empty((v.shape[0], v.shape[1], n_actions(params.connectivity)))
-    for g, row in enumerate(gains_per_goal(free, goal_cells, params, v, theta_goal)):
-        q[g] = row
-    return q
+    """``(G, S, A)`` float64: the gains of every hypothesis (:func:`gains_per_goal`, at once)."""
+    nxt, slip, r, cost = _gain_inputs(free, goal_cells, params, theta_goal)
+    return q_values(nxt, slip, r, v, params.gamma, cost)

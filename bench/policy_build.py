@@ -4,13 +4,16 @@
     .venv/bin/python bench/policy_build.py --quick    # paper map and one warehouse only
     .venv/bin/python bench/policy_build.py --quick --connectivity 8   # also 8-connected builds
     .venv/bin/python bench/policy_build.py --no-rebuild   # without the end-to-end rebuild
+    .venv/bin/python bench/policy_build.py --shards [--shard-map M --shard-goals G --repeats R]
+                                       # only: one process against goal shards, same run
 
 Each case runs in a fresh process, so its peak memory is its own. Printed per case: states,
 goals, cold seconds, incremental seconds (one rack block moved), peak MB, table bytes; then two
 ratios measured in the same run: against the straightforward reference implementation on the
 paper map, and the value-iteration sweep against pymdptoolbox's ``ValueIteration`` on the
 identical MDP; then the fitted growth exponents of the cold build in free cells and in goals;
-then the cache hit through ``aislesight policy build`` (the whole command); then
+then one process against goal shards in one process per core (``shared.fast.shards``, tables
+checked equal); then the cache hit through ``aislesight policy build`` (the whole command); then
 ``bench/layout_rebuild.py`` (a rack moved on the running system: put the changed layout -> the
 tracker's first estimate on it, incremental against cold rebuilds in the same run).
 With ``--connectivity 8`` every warehouse case is also built with diagonal moves

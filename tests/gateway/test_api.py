@@ -368,10 +368,15 @@ def test_a_gateway_started_late_knows_the_tracked_workers(
         assert late.stop() == 0, late.log()
 
 
-def test_sigterm_ends_open_event_streams_and_exits_cleanly(gw: Stack) -> None:
+def test_sigterm_ends_open_event_streams_and_exits_cleanly(
+    gw: Stack, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An open event stream does not hold the shutdown: with a graceful-shutdown timeout of
+    120 s, SIGTERM still ends the gateway well inside the 60 s that ``stop`` waits."""
     from tests.gateway.support import gateway_ready, start_gateway
     from tests.integration.support import free_port
 
+    monkeypatch.setenv("AISLESIGHT_GATEWAY_GRACEFUL_SHUTDOWN_S", "120")
     port = free_port()
     proc = start_gateway(gw.endpoint, port, gw.log_dir)
     with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10) as http:
@@ -379,9 +384,7 @@ def test_sigterm_ends_open_event_streams_and_exits_cleanly(gw: Stack) -> None:
     reader = SseReader(f"http://127.0.0.1:{port}/api/v1/events")
     try:
         wait_until("the stream", lambda: reader.comments)
-        start = time.monotonic()
-        assert proc.stop(timeout_s=10) == 0, proc.log()
-        assert time.monotonic() - start < 2.0  # no wait for the graceful-shutdown timeout
+        assert proc.stop(timeout_s=60) == 0, proc.log()  # no wait for the graceful timeout
         assert "Traceback" not in proc.log()
     finally:
         reader.close()

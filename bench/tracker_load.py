@@ -22,8 +22,9 @@ phases:
    with the publisher's rate beside it (the tracker cannot go faster than it is fed).
 
 With ``--baseline DIR`` (another checkout of the project) the whole run is made twice on the
-same machine, first with the trackers of ``DIR`` (the router, policy cache and publishers are
-this tree's both times), then with this tree's, and the ratios are printed.
+same machine, first with the policy cache and trackers of ``DIR`` (the router and publishers
+are this tree's both times: its policy files are read by its trackers), then with this tree's,
+and the ratios are printed.
 
 On the paper layout every worker walks the paper scenario (the same few states); on another
 layout each worker walks its own seeded random route over the whole floor (one cell per second,
@@ -138,7 +139,7 @@ class Stack:
         cache_args = ["--cache-dir", self.cache, "--layout", str(layout)]
         self.procs: list[subprocess.Popen[bytes]] = [
             self._start([*py, "-m", "services.cli", "router", "--zenoh-listen", self.endpoint]),
-            self._start([*py, "-m", "services.policy_cache", *cache_args, *common]),
+            self._start([*py, "-m", "services.policy_cache", *cache_args, *common], tree),
         ]
         self.procs += [
             self._start(self.tracker_cmd(i, profile if i == 0 else None), tree)
@@ -398,8 +399,8 @@ def main() -> None:
     )
     parser.add_argument(
         "--baseline",
-        help="another checkout (e.g. `git worktree add DIR main`): its trackers are measured "
-        "first, then this tree's, and the ratios printed",
+        help="another checkout (e.g. `git worktree add DIR main`): its policy cache and trackers "
+        "are measured first, then this tree's, and the ratios printed",
     )
     parser.add_argument("--layout-file", help=argparse.SUPPRESS)  # internal: the layout used
     parser.add_argument("--publish", type=Path, help=argparse.SUPPRESS)  # internal: publisher

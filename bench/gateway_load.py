@@ -43,6 +43,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.sse_stream import SSE_ID, frames, open_events  # noqa: E402
 from shared.keys import KeySpace  # noqa: E402
 
 KEYS = KeySpace()
@@ -215,34 +216,18 @@ def metric(base: str, name: str) -> float:
 
 
 # --- SSE clients ----------------------------------------------------------------------------
-SSE_ID = re.compile(rb"\nid: ([^\n:]+):(\d+)\n")
 
 
 async def sse_clients(port: int, n: int, seconds: float) -> list[dict[str, Any]]:
     """``n`` clients reading the stream for ``seconds``: per client, intents and seq gaps."""
 
     async def one(k: int) -> dict[str, Any]:
-        reader, writer = await asyncio.open_connection("127.0.0.1", port)
-        writer.write(b"GET /api/v1/events HTTP/1.1\r\nHost: x\r\n\r\n")
-        await reader.readuntil(b"\r\n\r\n")
+        reader, writer = await open_events(port)
         last: dict[bytes, int] = {}
         intents = gaps = 0
-        carry = b""
         dropped = False
         deadline = time.perf_counter() + seconds
-        while time.perf_counter() < deadline:
-            try:
-                chunk = await asyncio.wait_for(reader.read(1 << 20), 1.0)
-            except TimeoutError:
-                continue
-            if not chunk:
-                break
-            data = carry + chunk
-            cut = data.rfind(b"\n\n")
-            if cut < 0:
-                carry = data
-                continue
-            done, carry = data[: cut + 2], data[cut + 2 :]
+        async for done in frames(reader, 1.0, lambda: time.perf_counter() < deadline):
             dropped = dropped or b"event: dropped" in done
             for worker, seq in SSE_ID.findall(done):
                 s = int(seq)

@@ -41,7 +41,6 @@ import asyncio
 import json
 import math
 import os
-import re
 import shutil
 import signal
 import socket
@@ -61,6 +60,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.sse_stream import SSE_ID, frames, open_events  # noqa: E402
 from services.session import open_session  # noqa: E402
 from shared.keys import KeySpace  # noqa: E402
 from shared.trajectory_file import read_trajectory  # noqa: E402
@@ -71,7 +71,6 @@ LAYOUT = ROOT / "examples" / "paper" / "layout.json"
 TRAJECTORY = ROOT / "examples" / "paper" / "trajectory.csv"
 STATS_PERIOD_S = 0.5
 TICK_S = os.sysconf("SC_CLK_TCK")
-SSE_ID = re.compile(rb"\nid: ([^\n:]+):(\d+)\n")
 
 
 def free_port() -> int:
@@ -154,26 +153,11 @@ async def sse_client(
 ) -> dict[str, int]:
     """One client of ``/api/v1/events``: counts intents, seq gaps, ``dropped`` and ``reset``
     events into ``out`` as they come."""
-    reader, writer = await asyncio.open_connection("127.0.0.1", port)
-    writer.write(b"GET /api/v1/events HTTP/1.1\r\nHost: soak\r\n\r\n")
-    await reader.readuntil(b"\r\n\r\n")
+    reader, writer = await open_events(port)
     ready.append(1)
     last: dict[bytes, int] = {}
     out.update(intents=0, gaps=0, dropped=0, resets=0)
-    carry = b""
-    while not stop.is_set():
-        try:
-            chunk = await asyncio.wait_for(reader.read(1 << 20), 0.5)
-        except TimeoutError:
-            continue
-        if not chunk:
-            break
-        data = carry + chunk
-        cut = data.rfind(b"\n\n")
-        if cut < 0:
-            carry = data
-            continue
-        done, carry = data[: cut + 2], data[cut + 2 :]
+    async for done in frames(reader, 0.5, lambda: not stop.is_set()):
         out["dropped"] += done.count(b"event: dropped")
         out["resets"] += done.count(b"event: reset")
         for worker, seq in SSE_ID.findall(done):

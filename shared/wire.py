@@ -25,7 +25,7 @@ from pydantic import (
 from pydantic_core import to_json
 
 from shared.core.intent import Belief, IntentModel, StepOutcome, Track
-from shared.core.motion import MotionState, Pose
+from shared.core.motion import MotionState, Pose, make_pose
 from shared.estimate_record import estimate_record
 
 SCHEMA_VERSION = 1
@@ -129,7 +129,7 @@ class PoseSample(Message):
 
     def to_pose(self) -> Pose:
         """The core's pose record."""
-        return Pose(self.t_s, self.x_m, self.y_m, self.heading_rad)
+        return make_pose(self.t_s, self.x_m, self.y_m, self.heading_rad)
 
 
 class TrackState(WireModel):

@@ -48,17 +48,21 @@ def track_pose(
         The worker's new state and what to publish (or the rejection; the state unchanged).
     """
     result = advance(model, new_track(model) if slot is None else slot.track, pose.to_pose())
-    if result.rejection is not None:
-        return PoseResult(slot, rejected=(result.rejection.code, result.rejection.message))
-    seq, latest = (0, None) if slot is None else (slot.seq, slot.latest)
-    if not result.estimates:  # most poses: no step revealed
-        return PoseResult(Slot(result.track, seq, latest))
+    track, estimates, rejection = result
+    if rejection is not None:
+        return PoseResult(slot, (), (rejection.code, rejection.message))
+    if slot is None:
+        seq, latest = 0, None
+    else:
+        _, seq, latest = slot
+    if not estimates:  # most poses: no step revealed
+        return PoseResult(Slot(track, seq, latest))
     bodies: list[bytes] = []
     for step in result.outcomes():
         seq += 1
         bodies.append(encode_estimate(model, step, worker_id=worker, layout_id=layout_id, seq=seq))
     # the last step of a pose is the resumable one
-    return PoseResult(Slot(result.track, seq, bodies[-1]), tuple(bodies))
+    return PoseResult(Slot(track, seq, bodies[-1]), tuple(bodies))
 
 
 class Held(NamedTuple):

@@ -30,7 +30,7 @@ from shared.core.hmm import (
 from shared.core.inverse import planning_step, reset_distribution
 from shared.core.layout import Layout
 from shared.core.lookup import ActionLikelihood, StepLookup
-from shared.core.motion import MotionState, Pose, Rejection, Step, ingest_pose
+from shared.core.motion import MotionRules, MotionState, Pose, Rejection, Step, ingest, motion_rules
 from shared.core.observation import Observation
 from shared.core.params import HmmParams, ModelParams, TrackingParams
 from shared.core.policy import PolicyTables
@@ -76,6 +76,9 @@ class IntentModel:
         beliefs: The desire HMM of the layout's goals under ``hmm`` (derived).
         lookup: The per-``(state, action)`` results of the tables, memoised (derived: one
             per model, so a model made with ``dataclasses.replace`` starts a memo of its own).
+        rules: The pose-to-action rules of the layout, ``tracking`` and the tables'
+            connectivity (derived).
+        state_names: Hidden-state names: goals, ``unknown``, ``irrational`` (derived).
     """
 
     layout: Layout
@@ -84,6 +87,8 @@ class IntentModel:
     tracking: TrackingParams = field(default_factory=TrackingParams)
     beliefs: BeliefModel = field(init=False, repr=False)
     lookup: StepLookup = field(init=False, repr=False, compare=False)
+    rules: MotionRules = field(init=False, repr=False, compare=False)
+    state_names: tuple[str, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.tables.goal_ids != self.layout.goal_ids:
@@ -96,6 +101,9 @@ class IntentModel:
             )
         object.__setattr__(self, "beliefs", BeliefModel(len(self.layout.goals), self.hmm))
         object.__setattr__(self, "lookup", StepLookup(self.layout, self.tables, self.hmm))
+        rules = motion_rules(self.layout, self.tracking, self.tables.params.connectivity)
+        object.__setattr__(self, "rules", rules)
+        object.__setattr__(self, "state_names", hidden_state_names(self.layout.goal_ids))
 
     @property
     def transition(self) -> FloatArray:
@@ -116,11 +124,6 @@ class IntentModel:
     def connectivity(self) -> int:
         """Move connectivity of the model: 4 (seven actions, the paper) or 8 (eleven)."""
         return self.tables.params.connectivity
-
-    @property
-    def state_names(self) -> tuple[str, ...]:
-        """Hidden-state names: goals, ``unknown``, ``irrational``."""
-        return hidden_state_names(self.layout.goal_ids)
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,6 +152,26 @@ class Track:
 
     motion: MotionState
     belief: Belief
+
+
+_new_object = object.__new__
+
+
+def _track(motion: MotionState, belief: Belief) -> Track:
+    """``Track(motion, belief)`` without the frozen dataclass's per-field ``__setattr__``
+    (one is made for every pose)."""
+    track: Track = _new_object(Track)
+    d = track.__dict__
+    d["motion"], d["belief"] = motion, belief
+    return track
+
+
+def _belief(delta: FloatArray, recent: tuple[FloatArray, ...], step: int) -> Belief:
+    """``Belief(delta, recent, step)``, made like :func:`_track`."""
+    belief: Belief = _new_object(Belief)
+    d = belief.__dict__
+    d["delta"], d["recent"], d["step"] = delta, recent, step
+    return belief
 
 
 def new_track(model: IntentModel) -> Track:
@@ -216,6 +239,8 @@ def update_belief(
     belief: Belief,
     o: FloatArray,
     likelihood: ActionLikelihood | None = None,
+    *,
+    at: tuple[int, Action] | None = None,
 ) -> BeliefStep:
     """One HMM step on observation vector ``o`` ``(N,)``.
 
@@ -223,25 +248,32 @@ def update_belief(
         model: The model (or its :class:`BeliefModel` alone).
         likelihood: The action's :func:`likelihood_of`; required under
             ``inference = "planning"``, which uses it instead of the emission row.
+        at: The ``(state, action)`` of an :class:`IntentModel`'s tables that ``o`` is the
+            observation of: the emission row is then taken from ``model.lookup``
+            (:meth:`StepLookup.emission`, the same row, memoised).
 
     Returns:
         The step; under ``"planning"`` its emission is the likelihood row normalised to sum 1
         (for display).
     """
-    recent = (*belief.recent, o)[-model.hmm.window :]
+    hmm = model.hmm
+    recent = (*belief.recent, o)[-hmm.window :]
     phi_value = phi(recent)
     hs: HmmStep
-    if model.hmm.inference == "planning":
+    if hmm.inference == "planning":
         if likelihood is None:
             raise ValueError("the planning mode needs the action's likelihoods")
-        hs = planning_step(belief.delta, likelihood.likelihood, model.hmm.goal_hazard, model.reset)
+        hs = planning_step(belief.delta, likelihood.likelihood, hmm.goal_hazard, model.reset)
         emission = likelihood.shown
     else:
-        emission = emission_row(o, phi_value, model.hmm)
-        step = forward_step if model.hmm.inference == "forward" else viterbi_step
+        if at is not None and isinstance(model, IntentModel):
+            emission = model.lookup.emission(at[0], at[1], o, phi_value)
+        else:
+            emission = emission_row(o, phi_value, hmm)
+        step = forward_step if hmm.inference == "forward" else viterbi_step
         hs = step(belief.delta, model.transition, emission)
     return BeliefStep(
-        Belief(delta=hs.delta, recent=recent, step=belief.step + 1),
+        _belief(hs.delta, recent, belief.step + 1),
         phi_value,
         emission,
         hs.backpointer,
@@ -291,19 +323,22 @@ def apply_step(model: IntentModel, belief: Belief, motion_step: Step) -> Estimat
     """Observe one recognised action and update the belief (a ``stay`` leaves it unchanged
     when ``model.hmm.stay_holds_belief`` is set); the new belief is the estimate's
     ``belief``."""
-    state = model.layout.state_of(*motion_step.cell, motion_step.heading)
+    lookup, action = model.lookup, motion_step.action
+    state = lookup.state_of(motion_step.cell, motion_step.heading)
     lik: ActionLikelihood | None = None
     if model.hmm.inference == "planning":
-        lik = likelihood_of(model, state, motion_step.action)
+        lik = lookup.likelihood(state, action)
         obs = lik.observation
     else:
-        obs = observation_of(model, state, motion_step.action)
-    if is_held_step(model.hmm, motion_step.action):
+        obs = lookup.observation(state, action)
+    if is_held_step(model.hmm, action):
         bs = hold_belief(model, belief, obs.o)
     else:
-        bs = update_belief(model, belief, obs.o, lik)
+        bs = update_belief(model, belief, obs.o, lik, at=(state, action))
     delta = bs.belief.delta
-    return Estimate(
+    est: Estimate = _new_object(Estimate)
+    # Estimate(...) of these fields, without the frozen dataclass's per-field __setattr__
+    est.__dict__.update(
         step=bs.belief.step,
         motion=motion_step,
         observation=obs.o,
@@ -312,10 +347,11 @@ def apply_step(model: IntentModel, belief: Belief, motion_step: Step) -> Estimat
         emission=bs.emission,
         probabilities=delta,
         backpointer=bs.backpointer,
-        most_likely=model.state_names[int(np.argmax(delta))],
+        most_likely=model.state_names[int(delta.argmax())],
         log_normaliser=bs.log_normaliser,
         belief=bs.belief,
     )
+    return est
 
 
 @dataclass(frozen=True, eq=False)
@@ -360,15 +396,15 @@ class Advance(NamedTuple):
 def advance(model: IntentModel, track: Track, pose: Pose) -> Advance:
     """Feed one pose sample of a worker: its recognised actions, each through
     :func:`apply_step`."""
-    motion, steps, rejection = ingest_pose(
-        model.layout, model.tracking, track.motion, pose, model.connectivity
-    )
+    motion, steps, rejection = ingest(model.rules, track.motion, pose)
     if rejection is not None:
         return Advance(track, [], rejection)
     belief = track.belief
+    if not steps:  # most poses
+        return Advance(_track(motion, belief), [], None)
     estimates: list[Estimate] = []
     for s in steps:
         est = apply_step(model, belief, s)
         belief = est.belief
         estimates.append(est)
-    return Advance(Track(motion=motion, belief=belief), estimates, None)
+    return Advance(_track(motion, belief), estimates, None)

@@ -10,6 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from shared.core.actions import Action, n_actions
+from shared.core.hmm import emission_row
 from shared.core.inverse import PlanningTables, action_likelihoods, planning_tables
 from shared.core.layout import N_HEADINGS, Layout
 from shared.core.observation import Observation, observe_state
@@ -48,6 +49,40 @@ class StepLookup:
         self._layout, self._tables, self._hmm = layout, tables, hmm
         self._observations: dict[tuple[int, int], Observation] = {}
         self._likelihoods: dict[tuple[int, int], ActionLikelihood] = {}
+        self._emissions: dict[tuple[int, int], FloatArray] = {}
+        self._cell_index: tuple[tuple[int, ...], ...] = tuple(
+            tuple(row) for row in layout.cell_index.tolist()
+        )
+
+    def state_of(self, cell: tuple[int, int], k: int) -> int:
+        """:meth:`Layout.state_of` of ``(*cell, k)``, read from the cell index as Python ints.
+
+        Raises:
+            ValueError: as :meth:`Layout.state_of`.
+        """
+        x, y = cell
+        if 0 <= k < N_HEADINGS and 0 <= y < len(self._cell_index) and x >= 0:
+            row = self._cell_index[y]
+            if x < len(row) and row[x] >= 0:
+                return row[x] * N_HEADINGS + k
+        return self._layout.state_of(x, y, k)
+
+    def emission(self, state: int, action: Action, o: FloatArray, phi_value: float) -> FloatArray:
+        """:func:`~shared.core.hmm.emission_row` of ``o``, the observation of ``action`` in
+        ``state``; where ``phi_value`` is above ``phi_threshold`` the row depends on ``o``
+        alone, and it is memoised per ``(state, action)`` (read-only)."""
+        hmm = self._hmm
+        if not phi_value > hmm.phi_threshold:
+            return emission_row(o, phi_value, hmm)
+        key = (state, int(action))
+        memo = self._emissions
+        row = memo.get(key)
+        if row is None:
+            row = emission_row(o, phi_value, hmm)
+            row.setflags(write=False)
+            if len(memo) < OBSERVATION_MEMO:
+                memo[key] = row
+        return row
 
     def observation(self, state: int, action: Action) -> Observation:
         """:func:`observe_state` of the tables."""

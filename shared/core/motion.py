@@ -30,10 +30,11 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from shared.core.actions import Action, move_delta_map, move_deltas
-from shared.core.layout import N_HEADINGS, Layout
+from shared.core.layout import N_HEADINGS, Layout, PerLayout
 from shared.core.params import TrackingParams
 
 SECTOR = math.pi / 4.0
+_new_object = object.__new__
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,19 @@ class Pose:
     x_m: float
     y_m: float
     heading_rad: float | None = None
+
+
+def make_pose(t_s: float, x_m: float, y_m: float, heading_rad: float | None = None) -> Pose:
+    """``Pose(t_s, x_m, y_m, heading_rad)``, made without the frozen dataclass's
+    ``object.__setattr__`` per field (the tracker makes one for every pose it receives).
+
+    >>> make_pose(1.0, 2.0, 3.0) == Pose(1.0, 2.0, 3.0)
+    True
+    """
+    pose: Pose = _new_object(Pose)
+    d = pose.__dict__
+    d["t_s"], d["x_m"], d["y_m"], d["heading_rad"] = t_s, x_m, y_m, heading_rad
+    return pose
 
 
 @dataclass(frozen=True)
@@ -123,62 +137,110 @@ def nearest_heading(heading_rad: float) -> int:
     return round(heading_rad / SECTOR) % N_HEADINGS
 
 
-def _check_pose(layout: Layout, p: TrackingParams, st: MotionState, pose: Pose) -> Rejection | None:
+@PerLayout
+def free_rows(layout: Layout) -> tuple[tuple[bool, ...], ...]:
+    """``free[y][x]`` as nested tuples of Python bools (one look-up per pose, no numpy)."""
+    return tuple(tuple(bool(v) for v in row) for row in layout.free)
+
+
+@dataclass(frozen=True, eq=False)
+class MotionRules:
+    """The pose-to-action rules of one layout, tracking parameters and connectivity, with
+    what every pose reads precomputed as plain Python numbers (one per
+    :class:`~shared.core.intent.IntentModel`; :func:`motion_rules`).
+
+    Attributes:
+        layout: The layout.
+        params: The tracking parameters.
+        connectivity: 4 or 8 (the walk between two cells).
+        free: ``free[y][x]`` of the layout (:func:`free_rows`).
+        width, height: Map size, cells.
+        margin: ``cell_hysteresis * cell_size_m``, metres.
+        turn_beyond_rad: ``22.5 deg + heading_hysteresis_deg`` in radians: how far from the
+            current heading index a heading must be to change it.
+    """
+
+    layout: Layout
+    params: TrackingParams
+    connectivity: int
+    free: tuple[tuple[bool, ...], ...]
+    width: int
+    height: int
+    margin: float
+    turn_beyond_rad: float
+
+
+def motion_rules(layout: Layout, p: TrackingParams, connectivity: int) -> MotionRules:
+    """The :class:`MotionRules` of ``layout`` under ``p`` and ``connectivity``."""
+    return MotionRules(
+        layout,
+        p,
+        connectivity,
+        free_rows(layout),
+        layout.width,
+        layout.height,
+        p.cell_hysteresis * layout.cell_size_m,
+        SECTOR / 2 + math.radians(p.heading_hysteresis_deg),
+    )
+
+
+def _rejection(rules: MotionRules, st: MotionState, pose: Pose) -> Rejection:
+    """Why ``pose`` is rejected (called once a check has failed: the messages are built here
+    only)."""
+    layout, p = rules.layout, rules.params
     isfinite = math.isfinite
     if not (isfinite(pose.t_s) and isfinite(pose.x_m) and isfinite(pose.y_m)) or (
         pose.heading_rad is not None and not isfinite(pose.heading_rad)
     ):
         return Rejection("invalid_value", f"non-finite value in pose {pose}")
     cx, cy = pose_cell(layout, pose.x_m, pose.y_m)
-    if not (0 <= cx < layout.width and 0 <= cy < layout.height):
+    if not (0 <= cx < rules.width and 0 <= cy < rules.height):
         return Rejection(
             "off_map",
             f"pose ({pose.x_m:.3f}, {pose.y_m:.3f}) m is off the map (cell ({cx}, {cy}) outside "
-            f"{layout.width}x{layout.height})",
+            f"{rules.width}x{rules.height})",
         )
-    if not layout.free[cy, cx]:
+    if not rules.free[cy][cx]:
         return Rejection(
             "in_rack",
             f"pose ({pose.x_m:.3f}, {pose.y_m:.3f}) m is inside a rack "
             f"(cell ({cx}, {cy}) is blocked)",
         )
-    if st.last_t_s is not None:
-        dt = pose.t_s - st.last_t_s
-        if dt <= 0.0:
-            return Rejection(
-                "time_not_increasing",
-                f"t_s {pose.t_s} is not after the previous sample's {st.last_t_s}",
-            )
-        dist = math.hypot(pose.x_m - st.last_x_m, pose.y_m - st.last_y_m)
-        limit = p.max_speed_mps * dt + layout.cell_size_m
-        if dist > limit:
-            return Rejection(
-                "jump",
-                f"moved {dist:.2f} m in {dt:.3f} s (limit {limit:.2f} m at {p.max_speed_mps} m/s)",
-            )
-    return None
+    assert st.last_t_s is not None
+    dt = pose.t_s - st.last_t_s
+    if dt <= 0.0:
+        return Rejection(
+            "time_not_increasing",
+            f"t_s {pose.t_s} is not after the previous sample's {st.last_t_s}",
+        )
+    dist = math.hypot(pose.x_m - st.last_x_m, pose.y_m - st.last_y_m)
+    limit = p.max_speed_mps * dt + layout.cell_size_m
+    return Rejection(
+        "jump",
+        f"moved {dist:.2f} m in {dt:.3f} s (limit {limit:.2f} m at {p.max_speed_mps} m/s)",
+    )
 
 
 def _hysteresis_cell(
-    layout: Layout, p: TrackingParams, current: tuple[int, int], pose: Pose
+    rules: MotionRules, current: tuple[int, int], raw: tuple[int, int], x_m: float, y_m: float
 ) -> tuple[int, int]:
-    raw = pose_cell(layout, pose.x_m, pose.y_m)
+    """The cell of a pose at ``(x_m, y_m)`` (in cell ``raw``) seen from cell ``current``."""
     if raw == current:
         return current
-    cs = layout.cell_size_m
-    margin = p.cell_hysteresis * cs
+    layout = rules.layout
+    cs, margin = layout.cell_size_m, rules.margin
     x0 = layout.origin_m[0] + current[0] * cs - margin
     y0 = layout.origin_m[1] + current[1] * cs - margin
-    inside = x0 <= pose.x_m <= x0 + cs + 2 * margin and y0 <= pose.y_m <= y0 + cs + 2 * margin
+    inside = x0 <= x_m <= x0 + cs + 2 * margin and y0 <= y_m <= y0 + cs + 2 * margin
     return current if inside else raw
 
 
-def _hysteresis_heading(p: TrackingParams, current: int | None, heading_rad: float) -> int:
-    k = nearest_heading(heading_rad)
+def _hysteresis_heading(rules: MotionRules, current: int | None, heading_rad: float) -> int:
+    k = round(heading_rad / SECTOR) % N_HEADINGS
     if current is None or k == current:
         return k
     d = abs((heading_rad - current * SECTOR + math.pi) % (2 * math.pi) - math.pi)
-    return k if d > SECTOR / 2 + math.radians(p.heading_hysteresis_deg) else current
+    return k if d > rules.turn_beyond_rad else current
 
 
 def turn_actions(k0: int, k1: int) -> list[Action]:
@@ -309,7 +371,8 @@ class Ingested(NamedTuple):
 def ingest_pose(
     layout: Layout, p: TrackingParams, st: MotionState, pose: Pose, connectivity: int
 ) -> Ingested:
-    """Advance a worker's motion state by one pose sample.
+    """Advance a worker's motion state by one pose sample (:func:`ingest` on the rules of
+    ``layout``, ``p`` and ``connectivity``).
 
     Args:
         connectivity: Moves the walk between two cells is made of: the model's
@@ -319,40 +382,79 @@ def ingest_pose(
         The new state and the recognised actions; on rejection the state is ``st`` unchanged
         and there are no steps.
     """
-    bad = _check_pose(layout, p, st, pose)
-    if bad is not None:
-        return Ingested(st, [], bad)
-    heading = pose.heading_rad
-    ref_x, ref_y = st.ref_x_m, st.ref_y_m
-    if st.last_t_s is None:
-        ref_x, ref_y = pose.x_m, pose.y_m
-    if heading is None:
-        dx, dy = pose.x_m - ref_x, pose.y_m - ref_y
-        if math.hypot(dx, dy) >= p.min_motion_m:
-            heading = math.atan2(dy, dx)
-            ref_x, ref_y = pose.x_m, pose.y_m
+    return ingest(motion_rules(layout, p, connectivity), st, pose)
+
+
+def _motion_state(
+    cell: tuple[int, int] | None,
+    heading: int | None,
+    since_t_s: float,
+    last_t_s: float,
+    last_x_m: float,
+    last_y_m: float,
+    ref_x_m: float,
+    ref_y_m: float,
+) -> MotionState:
+    """``MotionState(...)`` of these fields, made without the frozen dataclass's
+    ``object.__setattr__`` per field (a third of the cost: one is made for every pose)."""
+    st: MotionState = _new_object(MotionState)
+    d = st.__dict__
+    d["cell"], d["heading"], d["since_t_s"], d["last_t_s"] = cell, heading, since_t_s, last_t_s
+    d["last_x_m"], d["last_y_m"], d["ref_x_m"], d["ref_y_m"] = last_x_m, last_y_m, ref_x_m, ref_y_m
+    return st
+
+
+def ingest(rules: MotionRules, st: MotionState, pose: Pose) -> Ingested:
+    """Advance a worker's motion state by one pose sample, under ``rules``.
+
+    Returns:
+        The new state and the recognised actions; on rejection the state is ``st`` unchanged
+        and there are no steps.
+    """
+    t, x, y, heading = pose.t_s, pose.x_m, pose.y_m, pose.heading_rad
+    layout, p = rules.layout, rules.params
+    cs, (ox, oy) = layout.cell_size_m, layout.origin_m
+    isfinite, last = math.isfinite, st.last_t_s
+    # the checks of the rules, in order; the reason is worked out by ``_rejection``
+    if not (isfinite(t) and isfinite(x) and isfinite(y)) or (
+        heading is not None and not isfinite(heading)
+    ):
+        return Ingested(st, [], _rejection(rules, st, pose))
+    cx, cy = math.floor((x - ox) / cs), math.floor((y - oy) / cs)
+    if not (0 <= cx < rules.width and 0 <= cy < rules.height and rules.free[cy][cx]):
+        return Ingested(st, [], _rejection(rules, st, pose))
+    if last is not None:
+        dt = t - last
+        if dt <= 0.0 or math.hypot(x - st.last_x_m, y - st.last_y_m) > p.max_speed_mps * dt + cs:
+            return Ingested(st, [], _rejection(rules, st, pose))
+        ref_x, ref_y = st.ref_x_m, st.ref_y_m
     else:
-        ref_x, ref_y = pose.x_m, pose.y_m
-    t, x, y = pose.t_s, pose.x_m, pose.y_m
-    # one constructor call per outcome (no dataclasses.replace: this runs for every pose)
-    if st.cell is None or st.heading is None:
-        cell = (
-            pose_cell(layout, x, y)
-            if st.cell is None
-            else _hysteresis_cell(layout, p, st.cell, pose)
-        )
-        k0 = None if heading is None else nearest_heading(heading)
-        return Ingested(MotionState(cell, k0, t, t, x, y, ref_x, ref_y), [], None)
-    cell = _hysteresis_cell(layout, p, st.cell, pose)
-    k = st.heading if heading is None else _hysteresis_heading(p, st.heading, heading)
-    if (cell, k) == (st.cell, st.heading):
+        ref_x, ref_y = x, y
+    if heading is None:
+        if math.hypot(x - ref_x, y - ref_y) >= p.min_motion_m:
+            heading = math.atan2(y - ref_y, x - ref_x)
+            ref_x, ref_y = x, y
+    else:
+        ref_x, ref_y = x, y
+    cell, k0 = st.cell, st.heading
+    if cell is None or k0 is None:
+        cell = (cx, cy) if cell is None else _hysteresis_cell(rules, cell, (cx, cy), x, y)
+        k = None if heading is None else nearest_heading(heading)
+        return Ingested(_motion_state(cell, k, t, t, x, y, ref_x, ref_y), [], None)
+    if cx != cell[0] or cy != cell[1]:
+        cell = _hysteresis_cell(rules, cell, (cx, cy), x, y)
+    k = k0 if heading is None else _hysteresis_heading(rules, k0, heading)
+    if k == k0 and cell == st.cell:
+        since = st.since_t_s
+        if math.floor((t - since) / p.stay_after_s + 1e-9) <= 0:  # most poses: nothing new
+            return Ingested(_motion_state(cell, k, since, t, x, y, ref_x, ref_y), [], None)
         steps, since = _stay_steps(p, st, t)
-        return Ingested(MotionState(st.cell, st.heading, since, t, x, y, ref_x, ref_y), steps, None)
-    assert st.last_t_s is not None
-    dt = t - st.last_t_s
-    reach_m = p.max_speed_mps * dt + layout.cell_size_m
-    max_len = 2 * math.ceil(reach_m / layout.cell_size_m) + 2
-    steps_or_none = _steps_for_change(layout, st, cell, k, t, max_len, connectivity)
+        return Ingested(_motion_state(cell, k, since, t, x, y, ref_x, ref_y), steps, None)
+    assert last is not None
+    dt = t - last
+    reach_m = p.max_speed_mps * dt + cs
+    max_len = 2 * math.ceil(reach_m / cs) + 2
+    steps_or_none = _steps_for_change(layout, st, cell, k, t, max_len, rules.connectivity)
     if steps_or_none is None:
         return Ingested(
             st,
@@ -364,4 +466,4 @@ def ingest_pose(
                 "through free cells",
             ),
         )
-    return Ingested(MotionState(cell, k, t, t, x, y, ref_x, ref_y), steps_or_none, None)
+    return Ingested(_motion_state(cell, k, t, t, x, y, ref_x, ref_y), steps_or_none, None)

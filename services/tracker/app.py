@@ -49,7 +49,7 @@ import zenoh
 from services.drain import Source, drain
 from services.process import configure_logging, parent_gone, stop_on_signals
 from services.session import open_session
-from services.tracker.channels import Channel
+from services.tracker.channels import Channel, Feed
 from services.tracker.fetcher import Fetcher
 from services.tracker.outgoing import Outgoing
 from services.tracker.ownership import stalled
@@ -64,9 +64,11 @@ JSON = "application/json"
 JSON_ENCODING = zenoh.Encoding.APPLICATION_JSON
 KEY_EXPR_MEMO = 100_000
 """At most this many outgoing keys' ``KeyExpr`` are kept (then the memo starts again)."""
-IDLE_WAIT_MIN_S = 0.0002
-IDLE_WAIT_MAX_S = 0.001
-"""The loop sleeps when idle: briefly after work (low latency), longer as it stays idle."""
+IDLE_WAIT_MIN_S = 0.0005
+IDLE_WAIT_MAX_S = 0.004
+"""The loop waits for a pose when idle (one wakes it at once: :class:`Feed`), at most this
+long: briefly after work, longer as it stays idle (the control channels, sweeps and stats are
+seen at least this often)."""
 POSE_BATCH = 256
 CONTROL_BATCH = 64
 TOKENS_PER_ITERATION = 8
@@ -111,7 +113,7 @@ class TrackerService:
         self.clock = clock
         self.fetcher = Fetcher(session, settings.keys, settings.fetch_timeout_s)
         self.tracker = Tracker(settings, self.fetcher, clock)
-        self.channels: dict[str, Channel] = {}
+        self.channels: dict[str, Channel | Feed] = {}
         # replies to the question to the live trackers, fed by zenoh's reply callback
         self.prefill_replies: queue.SimpleQueue[Any] = queue.SimpleQueue()
         # what this tracker publishes carries its pool as a zenoh attachment, so that trackers
@@ -184,7 +186,7 @@ class TrackerService:
             )
         )
 
-    def serve_poses(self, poses: Channel) -> bool:
+    def serve_poses(self, poses: Channel | Feed) -> bool:
         """Handle up to ``POSE_BATCH`` waiting poses (:meth:`on_pose`, with the lookups done
         once per pass); True if any came. One bad pose never stops the others."""
         on_pose, publish, put_kind = self.tracker.on_pose, self.publish, zenoh.SampleKind.PUT
@@ -294,8 +296,9 @@ class TrackerService:
         self.tracker.workers.declare_tokens(TOKENS_PER_ITERATION, declare)
 
     # --- the loop -------------------------------------------------------------------------
-    def declare_channels(self, stack: ExitStack) -> dict[str, Channel]:
-        """Every subscriber and the queryable, each read through a :class:`Channel`."""
+    def declare_channels(self, stack: ExitStack) -> dict[str, Channel | Feed]:
+        """Every subscriber and the queryable, each read through a :class:`Channel`; the poses'
+        through a :class:`Feed`."""
         keys, s, ns = self.keys, self.session, self.ns
         remote = zenoh.Locality.REMOTE
         fifo = zenoh.handlers.FifoChannel
@@ -325,10 +328,16 @@ class TrackerService:
                 keys.all_alive(), fifo(cap["alive"])
             ),
         }
-        return {
-            name: Channel(stack.enter_context(handler), cap[name])
-            for name, handler in declared.items()
-        }
+        channels: dict[str, Channel | Feed] = {}
+        for name, handler in declared.items():
+            if name == "poses":  # read on a thread of its own, closed once undeclared
+                feed = channels[name] = Feed(handler.handler, cap[name])
+                stack.callback(feed.close)
+                stack.enter_context(handler)
+                feed.start()
+            else:
+                channels[name] = Channel(stack.enter_context(handler), cap[name])
+        return channels
 
     def run(self, stop: threading.Event) -> None:
         """Serve until ``stop`` is set. Every zenoh declaration is closed by one ``ExitStack``,
@@ -363,10 +372,12 @@ class TrackerService:
                 (c["queries"], self.on_query),
                 (c["intents"], self.on_intent),
             ]
-            self.serve(stop, c["poses"], sources)
+            poses = c["poses"]
+            assert isinstance(poses, Feed)
+            self.serve(stop, poses, sources)
         log.info("stopped; counters %s", dict(self.tracker.counters))
 
-    def serve(self, stop: threading.Event, poses: Channel, sources: list[Source]) -> None:
+    def serve(self, stop: threading.Event, poses: Feed, sources: list[Source]) -> None:
         """The serving loop: control channels, then poses, then fetch results and the live
         trackers' replies, sweeps, stats and pending tokens, until ``stop`` is set."""
         t = self.tracker
@@ -409,8 +420,7 @@ class TrackerService:
             last_pass = self.clock()
             if busy:
                 idle_wait = IDLE_WAIT_MIN_S
-            else:
-                stop.wait(idle_wait)
+            elif not poses.wait(idle_wait):
                 idle_wait = min(idle_wait * 2, IDLE_WAIT_MAX_S)
 
 

@@ -1,4 +1,5 @@
-"""Zenoh channel handlers whose depth the tracker can report.
+"""Zenoh channel handlers whose depth the tracker can report: :class:`Channel` read by the
+serving loop itself, :class:`Feed` read on a thread of its own (the poses').
 
 A ``zenoh.handlers.FifoChannel`` does not say how many items wait in it. :class:`Channel` reads
 one in refills: when nothing it took is left, it takes every waiting item (at most the
@@ -10,6 +11,7 @@ waits), and is counted.
 
 from __future__ import annotations
 
+import threading
 from collections import deque
 from typing import Any, Protocol
 
@@ -65,3 +67,119 @@ class Channel:
     def depth(self) -> int:
         """Items taken off the channel and not handled yet."""
         return len(self._taken)
+
+
+class BlockingReceiver(Receiver, Protocol):
+    """A zenoh handler that can also block until an item comes (``Handler.recv``; it raises
+    once the channel is closed and empty)."""
+
+    def recv(self) -> Any: ...
+
+
+class Feed:
+    """A zenoh handler read on a thread of its own, handed to the serving loop in batches.
+
+    The thread blocks in the handler's ``recv`` (the interpreter lock is released meanwhile),
+    takes every item waiting behind the first (at most ``capacity``) and hands them over at
+    once; so an item wakes a loop waiting in :meth:`wait` straight away, and the loop needs no
+    short sleeps to see it soon. ``try_recv``, ``depth`` and ``full`` are :class:`Channel`'s:
+    items taken off the handler and not handled yet, and batches of a whole capacity (the
+    handler was found full). At most ``capacity`` items wait for the loop: beyond that the
+    thread waits, the handler fills and zenoh holds deliveries back, as with :class:`Channel`.
+
+    Args:
+        handler: The subscriber's handler (``Subscriber.handler`` of a ``FifoChannel``).
+        capacity: The handler's capacity.
+
+    Attributes:
+        full: Batches that took a whole capacity.
+
+    >>> import queue
+    >>> class Fake:
+    ...     def __init__(self, items): self.q = queue.SimpleQueue(); [self.q.put(i) for i in items]
+    ...     def recv(self):
+    ...         item = self.q.get()
+    ...         if item is None: raise RuntimeError("closed")
+    ...         return item
+    ...     def try_recv(self): return None if self.q.empty() else self.q.get()
+    >>> f = Feed(Fake("abc"), 4)
+    >>> f.start(); f.wait(5.0)
+    True
+    >>> [f.try_recv() for _ in range(3)], f.try_recv(), f.depth()
+    (['a', 'b', 'c'], None, 0)
+    >>> f.handler.q.put(None); f.close()
+    """
+
+    def __init__(self, handler: BlockingReceiver, capacity: int) -> None:
+        if capacity < 1:
+            raise ValueError("a channel holds at least one item")
+        self.handler = handler
+        self.capacity = capacity
+        self.full = 0
+        self._cond = threading.Condition(threading.Lock())
+        self._waiting: deque[Any] = deque()  # handed over by the thread, not taken yet
+        self._taken: deque[Any] = deque()  # the loop's
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="feed", daemon=True)
+
+    def start(self) -> None:
+        """Start the receiving thread."""
+        self._thread.start()
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop handing over and wait for the thread (it ends once the handler is closed: the
+        subscriber undeclared)."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        recv, pull, cap, cond = self.handler.recv, self.handler.try_recv, self.capacity, self._cond
+        while True:
+            try:
+                batch = [recv()]
+            except Exception:  # the handler is closed (zenoh.ZError): nothing more comes
+                return
+            for _ in range(cap - 1):
+                item = pull()
+                if item is None:
+                    break
+                batch.append(item)
+            else:
+                self.full += 1
+            with cond:
+                while self._waiting and len(self._waiting) + len(batch) > cap:
+                    if self._closed:
+                        return
+                    cond.wait()
+                if self._closed:
+                    return
+                self._waiting.extend(batch)
+                cond.notify_all()
+
+    def try_recv(self) -> Any:
+        """The next item, ``None`` when none waits."""
+        taken = self._taken
+        if not taken:
+            if not self._waiting:
+                return None
+            with self._cond:
+                self._taken, self._waiting = self._waiting, taken
+                self._cond.notify_all()
+            taken = self._taken
+        return taken.popleft()
+
+    def wait(self, timeout: float) -> bool:
+        """Wait until an item waits or ``timeout`` seconds have passed; True if one does."""
+        if self._taken or self._waiting:
+            return True
+        with self._cond:
+            if not self._waiting:
+                self._cond.wait(timeout)
+            return bool(self._waiting)
+
+    def depth(self) -> int:
+        """Items taken off the handler and not handled yet."""
+        return len(self._taken) + len(self._waiting)

@@ -3,7 +3,7 @@
     .venv/bin/python bench/tracker_load.py [--workers 1000] [--rate-hz 2] [--seconds 10]
                                            [--burst-workers 200] [--trackers 1]
                                            [--layout MAP] [--goals 10] [--model paper]
-                                           [--baseline DIR]
+                                           [--baseline DIR] [--windows SECONDS]
 
 Starts a router (``aislesight router``), the policy cache on the paper layout (or on
 ``--layout``: a layout JSON file, or a Moving AI map by name from
@@ -193,14 +193,15 @@ class Watch:
         self.arrivals.append((time.perf_counter(), sample.payload.to_bytes()))
         self.estimates += 1
 
-    def latencies_s(self, sent: dict[tuple[str, float], float]) -> list[float]:
-        """pose -> estimate latency of every estimate a pose in ``sent`` revealed."""
+    def latencies_s(self, sent: dict[tuple[str, float], float]) -> list[tuple[float, float]]:
+        """``(sent at, pose -> estimate latency)`` of every estimate a pose in ``sent``
+        revealed (perf-counter seconds)."""
         out = []
         for arrived, payload in list(self.arrivals):
             rec = json.loads(payload)
             t0 = sent.get((rec["worker_id"], rec["detected_t_s"]))
             if t0 is not None and rec["t_s"] != rec["detected_t_s"]:
-                out.append(arrived - t0)
+                out.append((t0, arrived - t0))
         return out
 
     def on_stats(self, sample: zenoh.Sample) -> None:
@@ -282,8 +283,35 @@ def latency_phase(watch: Watch, endpoint: str, args: argparse.Namespace) -> dict
         rec = json.loads(out.read_text())
     time.sleep(2.0)
     sent = {(w, t): t0 for w, t, t0 in rec["sent"]}
-    lat = np.array(watch.latencies_s(sent)) * 1000
-    return {"sent": len(sent), "elapsed": rec["elapsed"], "lat": lat}
+    pairs = np.array(watch.latencies_s(sent)).reshape(-1, 2)
+    start = min(t0 for _, _, t0 in rec["sent"]) if rec["sent"] else 0.0
+    return {
+        "sent": len(sent),
+        "elapsed": rec["elapsed"],
+        "lat": pairs[:, 1] * 1000,
+        "at": pairs[:, 0] - start,
+    }
+
+
+def print_windows(lat: dict[str, Any], window_s: float) -> None:
+    """The latency phase split into windows of ``window_s`` seconds (by when the pose was
+    sent): estimates, p50, p99 and the largest latency of each; then how much of the phase's
+    p99 the worst windows make (the tail is a few bad windows, or everywhere)."""
+    at, ms = lat["at"], lat["lat"]
+    if not ms.size:
+        return
+    edges = np.arange(0.0, float(at.max()) + window_s, window_s)
+    rows = []
+    for lo in edges:
+        sel = ms[(at >= lo) & (at < lo + window_s)]
+        if sel.size:
+            rows.append((lo, sel.size, *np.percentile(sel, [50, 99]), sel.max()))
+    print(f"  windows of {window_s:g} s (from, estimates, p50, p99, max ms):")
+    for lo, n, p50, p99, mx in rows:
+        print(f"    {lo:6.2f} s {n:6d} {p50:8.2f} {p99:8.2f} {mx:8.2f}")
+    p99_all = np.percentile(ms, 99)
+    bad = sum(1 for r in rows if r[3] > p99_all)
+    print(f"  windows whose own p99 is above the phase's ({p99_all:.2f} ms): {bad} of {len(rows)}")
 
 
 def publish_paced(endpoint: str, args: argparse.Namespace, out: Path) -> None:
@@ -402,6 +430,13 @@ def main() -> None:
         help="another checkout (e.g. `git worktree add DIR main`): its policy cache and trackers "
         "are measured first, then this tree's, and the ratios printed",
     )
+    parser.add_argument(
+        "--windows",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="also print the latency phase split into windows of SECONDS (where the tail is)",
+    )
     parser.add_argument("--layout-file", help=argparse.SUPPRESS)  # internal: the layout used
     parser.add_argument("--publish", type=Path, help=argparse.SUPPRESS)  # internal: publisher
     parser.add_argument("--publish-burst", type=Path, help=argparse.SUPPRESS)
@@ -502,6 +537,8 @@ def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> d
             f"  pose -> estimate latency: p50 {p50:.2f} ms, p99 {p99:.2f} ms "
             f"({lat['lat'].size} samples)"
         )
+    if args.windows > 0:
+        print_windows(lat, args.windows)
     if raw_ms.size:
         r50, r99 = np.percentile(raw_ms, 50), np.percentile(raw_ms, 99)
         print(f"  raw zenoh put -> subscriber: p50 {r50:.3f} ms, p99 {r99:.3f} ms")

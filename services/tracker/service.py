@@ -125,14 +125,15 @@ class Tracker(Peers):
         """One sample on ``workers/*/pose`` (taken off the channel at ``t0``, perf counter):
         track it, buffer it (another tracker's worker, or one being taken over) or reject it."""
         out: Out = []
-        self.counters["poses_received"] += 1
-        worker = self.pose_worker(key)
+        counters = self.counters
+        counters["poses_received"] += 1
+        worker = self._pose_workers.get(key) or self.pose_worker(key)
         if worker is None:
             # one tracker of the pool answers: the one rendezvous hashing gives the key to
             if self.membership.owns(key):
                 self.reject(None, None, "bad_key", "not workers/{worker_id}/pose", key, out)
             else:
-                self.counters["rejected_bad_key"] += 1
+                counters["rejected_bad_key"] += 1
             return out
         if not put:
             if self.membership.owns(worker):
@@ -142,7 +143,7 @@ class Tracker(Peers):
         rec = w.record(worker)
         if rec is not None and self.membership.owns(worker):
             # the common case, a worker tracked here (never acquiring): straight to the core
-            self.counters["poses_handled"] += 1
+            counters["poses_handled"] += 1
             try:
                 pose = decode_pose(payload)
             except WireError as exc:
@@ -213,15 +214,17 @@ class Tracker(Peers):
 
         A worker's track (and its ``tracked`` token) starts with its first accepted pose, or
         with a take-over from a state another tracker published."""
-        model, active = self.following.model, self.following.active
+        following = self.following
+        model, active = following.model, following.active
         assert model is not None and active is not None
-        if pose.layout_id is not None and pose.layout_id != active:
-            if self.ns is not None or self.pinned.get(pose.layout_id):
+        layout_id = pose.layout_id
+        if layout_id is not None and layout_id != active:
+            if self.ns is not None or self.pinned.get(layout_id):
                 # another pool's pose (a pinned tracker ignores all others; the active pool
                 # ignores those of a layout a pinned tracker serves): theirs to judge
                 self.counters["poses_for_other_pools"] += 1
                 return
-            message = f"pose is for layout {pose.layout_id!r}, the active layout is {active!r}"
+            message = f"pose is for layout {layout_id!r}, the active layout is {active!r}"
             self.reject(worker, pose.t_s, "wrong_layout", message, key, out)
             return
         if rec is None:
@@ -230,21 +233,21 @@ class Tracker(Peers):
         if slot is None and self.workers.is_kept(worker):
             slot = self.take_over(worker, t0, out)
             rec = self.workers.record(worker)
-        result = track_pose(model, active, worker, slot, pose)
-        if result.rejected is not None:
-            code, message = result.rejected
+        new_slot, estimates, rejected = track_pose(model, active, worker, slot, pose)
+        if rejected is not None:
+            code, message = rejected
             self.reject(worker, pose.t_s, code, message, key, out)
             return
-        assert result.slot is not None
+        assert new_slot is not None
         self.counters["poses_accepted"] += 1
         if rec is None:
-            self.workers.start(worker, result.slot, self.clock())
+            self.workers.start(worker, new_slot, self.clock())
         else:  # Workers.update, without looking the record up again
-            rec.slot, rec.last_seen = result.slot, self.clock()
-        if result.estimates:
+            rec.slot, rec.last_seen = new_slot, self.clock()
+        if estimates:
             out_key = self.keys.worker_intent(worker, self.ns)
-            out.extend(Outgoing(out_key, body, True, t0) for body in result.estimates)
-            self.counters["intents_published"] += len(result.estimates)
+            out.extend([Outgoing(out_key, body, True, t0) for body in estimates])
+            self.counters["intents_published"] += len(estimates)
 
     def reject(
         self, worker: str | None, t_s: float | None, code: str, message: str, key: str, out: Out

@@ -82,10 +82,11 @@ class Feed:
     The thread blocks in the handler's ``recv`` (the interpreter lock is released meanwhile),
     takes every item waiting behind the first (at most ``capacity``) and hands them over at
     once; so an item wakes a loop waiting in :meth:`wait` straight away, and the loop needs no
-    short sleeps to see it soon. ``try_recv``, ``depth`` and ``full`` are :class:`Channel`'s:
-    items taken off the handler and not handled yet, and batches of a whole capacity (the
-    handler was found full). At most ``capacity`` items wait for the loop: beyond that the
-    thread waits, the handler fills and zenoh holds deliveries back, as with :class:`Channel`.
+    short sleeps to see it soon. The next batch is taken once the loop has taken this one (so
+    under load the thread takes the interpreter lock once per ``capacity`` items, not per
+    few). ``try_recv``, ``depth`` and ``full`` are :class:`Channel`'s: items taken off the
+    handler and not handled yet, and batches of a whole capacity (the handler was found full:
+    zenoh was holding deliveries back meanwhile, as with :class:`Channel`).
 
     Args:
         handler: The subscriber's handler (``Subscriber.handler`` of a ``FifoChannel``).
@@ -138,6 +139,11 @@ class Feed:
     def _run(self) -> None:
         recv, pull, cap, cond = self.handler.recv, self.handler.try_recv, self.capacity, self._cond
         while True:
+            with cond:  # one batch at a time: the next once the loop has taken this one
+                while self._waiting and not self._closed:
+                    cond.wait()
+                if self._closed:
+                    return
             try:
                 batch = [recv()]
             except Exception:  # the handler is closed (zenoh.ZError): nothing more comes
@@ -150,10 +156,6 @@ class Feed:
             else:
                 self.full += 1
             with cond:
-                while self._waiting and len(self._waiting) + len(batch) > cap:
-                    if self._closed:
-                        return
-                    cond.wait()
                 if self._closed:
                     return
                 self._waiting.extend(batch)

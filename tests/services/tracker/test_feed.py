@@ -85,18 +85,19 @@ class Handler:
         return item
 
 
-def test_at_most_a_capacity_waits_and_whole_capacities_are_counted_full() -> None:
+def test_one_batch_of_at_most_a_capacity_at_a_time_and_whole_ones_are_counted_full() -> None:
     handler = Handler()
     for i in range(10):
         handler.q.put(i)
     feed = Feed(handler, 4)
     feed.start()
-    # the thread hands over one capacity and holds the next until the loop takes the first
-    wait_until("a capacity handed over", lambda: feed.depth() == 4 and handler.q.qsize() == 2)
-    assert feed.full == 2  # both batches took a whole capacity
-    got = [feed.try_recv() for _ in range(4)]
-    wait_until("the next batch", lambda: feed.depth() == 4)
-    got += [feed.try_recv() for _ in range(4)]
+    # the thread hands over one capacity, and takes no more until the loop has taken it
+    wait_until("a capacity handed over", lambda: feed.depth() == 4)
+    assert handler.q.qsize() == 6 and feed.full == 1  # the batch took a whole capacity
+    got = [feed.try_recv()]
+    wait_until("the next batch", lambda: handler.q.qsize() == 2)
+    assert feed.depth() == 3 + 4 and feed.full == 2
+    got += [feed.try_recv() for _ in range(7)]
     wait_until("the rest", lambda: feed.depth() == 2)
     got += [feed.try_recv(), feed.try_recv(), feed.try_recv()]
     assert got == [*range(10), None] and feed.full == 2
@@ -107,12 +108,12 @@ def test_at_most_a_capacity_waits_and_whole_capacities_are_counted_full() -> Non
         Feed(handler, 0)
 
 
-def test_closing_releases_a_thread_held_back_by_a_full_loop() -> None:
+def test_closing_releases_a_thread_waiting_for_the_loop() -> None:
     handler = Handler()
     for i in range(6):
         handler.q.put(i)
     feed = Feed(handler, 3)
     feed.start()
-    wait_until("a capacity handed over", lambda: feed.depth() == 3 and handler.q.qsize() == 0)
-    feed.close()  # the thread waits for room with three more: closing ends it
-    assert not feed._thread.is_alive() and feed.depth() == 3
+    wait_until("a capacity handed over", lambda: feed.depth() == 3)
+    feed.close()  # the thread waits for the loop to take the batch: closing ends it
+    assert not feed._thread.is_alive() and feed.depth() == 3 and handler.q.qsize() == 3

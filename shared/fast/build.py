@@ -61,24 +61,25 @@ def path_summaries(
         reach2 = reach * reach
     batches = [src] if progress is None else np.array_split(src, min(src.size, _BATCHES))
     conn = params.connectivity
-    free, nbr, step = (
-        np.ascontiguousarray(layout.free),
+    (rows, cols), nbr, step = (
+        kernels.blocked_prefixes(layout.free),
         np.ascontiguousarray(move_table(layout, conn)),
         move_lengths(conn),
     )
     dist = np.ascontiguousarray(distance_fields(layout, conn), dtype=np.float64)
     todo_c = np.ascontiguousarray(mask)
+    fov = kernels.view_masks(layout.height, layout.width, params.fov_rad / 2.0, reach2)
     for i, part in enumerate(batches):
         chunks = max(1, min(part.size, numba.get_num_threads() * _CHUNKS_PER_THREAD))
         kernels.summarise_all(
-            free,
+            rows,
+            cols,
             layout.cells,
             nbr,
             step,
             dist,
             part,
-            params.fov_rad / 2.0,
-            reach2,
+            fov,
             count,
             ssin,
             scos,

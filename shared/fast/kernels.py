@@ -2,8 +2,9 @@
 
 They compute exactly what ``shared.core.visibility`` and ``shared.core.planning`` define (same
 line-of-sight rule, same field-of-view test, same tie rule, same summation order), without the
-``(C, C)`` line-of-sight matrix: each source cell's sight lines are walked on demand, with an
-early exit at the first rack, and memoised for the goals that share them.
+``(C, C)`` line-of-sight matrix: each source cell's sight lines are tested on demand, one run
+of tiles per row (or column) crossed against running counts of racks, with an early exit at the
+first run holding one, and memoised for the goals that share them.
 """
 
 from __future__ import annotations
@@ -24,38 +25,79 @@ def _closer(dist_u, step, dist_v):
     return dist_v >= 0.0 and abs(dist_u - step - dist_v) <= DIST_TOL * max(1.0, dist_u)
 
 
+def blocked_prefixes(free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Running counts of racks along the rows and the columns of ``free`` ``(H, W)``.
+
+    Returns:
+        ``(rows, cols)``: ``rows[y, x]`` ``(H, W + 1)`` int32, racks in row ``y`` left of
+        ``x``; ``cols[x, y]`` ``(W, H + 1)`` the same down column ``x`` (the transposed grid).
+    """
+    blocked = ~np.asarray(free, dtype=bool)
+    h, w = blocked.shape
+    rows = np.zeros((h, w + 1), dtype=np.int32)
+    cols = np.zeros((w, h + 1), dtype=np.int32)
+    rows[:, 1:] = blocked.cumsum(axis=1)
+    cols[:, 1:] = blocked.T.cumsum(axis=1)
+    return rows, cols
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _run_clear(pre, line, a, b):
+    """No rack among tiles ``a..b`` (either order) of row ``line`` of ``pre``."""
+    if a > b:
+        a, b = b, a
+    return pre[line, b + 1] - pre[line, a] == 0
+
+
 @njit(cache=True, nogil=True)
-def line_of_sight(free: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
-    """``shared.core.visibility.line_of_sight`` with an early exit at the first rack."""
+def _shallow_sight(pre, x0, y0, sx, sy, ax, ay):
+    """:func:`line_of_sight` for ``ax >= ay`` in the frame of ``pre`` (rows along ``x``).
+
+    The segment walk of ``shared.core.visibility.ray_cells`` stays in offset row ``j`` from
+    the tile it enters on until the ``j``-th crossing of ``y = j + 1/2``; the x-crossings
+    before that one number ``ceil(((2j + 1) ax - ay) / (2 ay))``, and an x-crossing at the same
+    point is a lattice corner (a pinch). So each row's inner tiles are one run, checked with
+    the running counts, and each pinch's two side tiles directly.
+    """
+    if ay == 0:
+        return ax < 2 or _run_clear(pre, y0, x0 + sx, x0 + sx * (ax - 1))
+    start = 0
+    den = 2 * ay
+    for j in range(ay + 1):
+        pinch = False
+        if j < ay:
+            cross = (2 * j + 1) * ax
+            end = (cross - ay + den - 1) // den
+            pinch = (2 * end + 1) * ay == cross
+        else:
+            end = ax
+        lo = start if j > 0 else 1
+        hi = end if j < ay else ax - 1
+        if lo <= hi and not _run_clear(pre, y0 + sy * j, x0 + sx * lo, x0 + sx * hi):
+            return False
+        if pinch:
+            xa, ya = x0 + sx * (end + 1), y0 + sy * j
+            xb, yb = x0 + sx * end, y0 + sy * (j + 1)
+            if pre[ya, xa + 1] != pre[ya, xa] and pre[yb, xb + 1] != pre[yb, xb]:
+                return False
+            start = end + 1
+        else:
+            start = end
+    return True
+
+
+@njit(cache=True, nogil=True)
+def line_of_sight(rows, cols, x0: int, y0: int, x1: int, y1: int) -> bool:
+    """``shared.core.visibility.line_of_sight`` from :func:`blocked_prefixes` ``(rows, cols)``,
+    in ``O(min(|dx|, |dy|) + 1)``: one run of tiles per row crossed (shallow segments) or per
+    column (steep ones), with an early exit at the first run holding a rack."""
     dx, dy = x1 - x0, y1 - y0
     sx = 1 if dx >= 0 else -1
     sy = 1 if dy >= 0 else -1
     ax, ay = abs(dx), abs(dy)
-    i = 0
-    j = 0
-    while i != ax or j != ay:
-        if ax == 0:
-            j += 1
-        elif ay == 0:
-            i += 1
-        else:
-            cross_x = (2 * i + 1) * ay
-            cross_y = (2 * j + 1) * ax
-            if cross_x < cross_y:
-                i += 1
-            elif cross_y < cross_x:
-                j += 1
-            else:
-                if (
-                    not free[y0 + sy * j, x0 + sx * (i + 1)]
-                    and not free[y0 + sy * (j + 1), x0 + sx * i]
-                ):
-                    return False
-                i += 1
-                j += 1
-        if (i != ax or j != ay) and not free[y0 + sy * j, x0 + sx * i]:
-            return False
-    return True
+    if ax >= ay:
+        return _shallow_sight(rows, x0, y0, sx, sy, ax, ay)
+    return _shallow_sight(cols, y0, x0, sy, sx, ay, ax)
 
 
 @njit(cache=True, nogil=True)
@@ -68,23 +110,35 @@ def _in_view(dx: float, dy: float, k: int, fov_half: float, reach2: float) -> bo
     return min(d, TWO_PI - d) <= fov_half + ANGLE_TOL
 
 
+@njit(cache=True)
+def view_masks(height: int, width: int, fov_half: float, reach2: float) -> np.ndarray:
+    """``(2 H - 1, 2 W - 1)`` int16: bit ``k`` of ``[dy + H - 1, dx + W - 1]`` is set when a
+    tile at offset ``(dx, dy)`` lies in the field of view of heading ``k`` (and within the
+    range: ``reach2`` squared cells); 0 at offset ``(0, 0)``. Occlusion is not included."""
+    out = np.zeros((2 * height - 1, 2 * width - 1), dtype=np.int16)
+    for dy in range(-(height - 1), height):
+        for dx in range(-(width - 1), width):
+            if dx == 0 and dy == 0:
+                continue
+            mask = 0
+            for k in range(8):
+                if _in_view(float(dx), float(dy), k, fov_half, reach2):
+                    mask |= 1 << k
+            out[dy + height - 1, dx + width - 1] = mask
+    return out
+
+
 @njit(cache=True, nogil=True)
-def _view_mask(free, cells, p, v, fov_half, reach2, memo):
-    """Bit ``k`` set when cell ``v`` is visible from cell ``p`` with heading ``k`` (memoised;
-    ``memo[v] < 0`` means not yet computed for this source)."""
+def _view_mask(rows, cols, cells, fov, p, v, memo):
+    """Bit ``k`` set when cell ``v`` is visible from cell ``p`` with heading ``k`` (``fov``
+    from :func:`view_masks`; memoised: ``memo[v] < 0`` means not yet computed for this
+    source)."""
     if memo[v] >= 0:
         return memo[v]
-    mask = 0
-    if v != p:
-        dx = float(cells[v, 0] - cells[p, 0])
-        dy = float(cells[v, 1] - cells[p, 1])
-        for k in range(8):
-            if _in_view(dx, dy, k, fov_half, reach2):
-                mask |= 1 << k
-        if mask != 0 and not line_of_sight(
-            free, cells[p, 0], cells[p, 1], cells[v, 0], cells[v, 1]
-        ):
-            mask = 0
+    x0, y0, x1, y1 = cells[p, 0], cells[p, 1], cells[v, 0], cells[v, 1]
+    mask = fov[y1 - y0 + rows.shape[0] - 1, x1 - x0 + cols.shape[0] - 1]
+    if mask != 0 and not line_of_sight(rows, cols, x0, y0, x1, y1):
+        mask = 0
     memo[v] = mask
     return mask
 
@@ -113,13 +167,13 @@ def _region(p, g, dist, nbr, step, queue, stamp):
 @njit(cache=True, nogil=True)
 def _summarise_source(
     p,
-    free,
+    rows,
+    cols,
     cells,
     nbr,
     step,
     dist,
-    fov_half,
-    reach2,
+    fov,
     count,
     ssin,
     scos,
@@ -155,21 +209,35 @@ def _summarise_source(
         box[g, p, 1] = x_hi
         box[g, p, 2] = y_lo
         box[g, p, 3] = y_hi
-        for i in range(n - 1, -1, -1):
+        # Cells after the last one visible in the queue are invisible, and so is everything
+        # downstream of them (later in the queue): their best count is 0 and they add nothing
+        # to any sum, so the programme and the paths stop there.
+        last = 0
+        for i in range(n - 1, 0, -1):
+            if _view_mask(rows, cols, cells, fov, p, queue[i], memo) != 0:
+                last = i
+                break
+        for i in range(last, -1, -1):
             u = queue[i]
             n_succ = 0
             for a in range(n_moves):
                 v = nbr[u, a]
                 if v >= 0 and _closer(dist[g, u], step[a], dist[g, v]):
                     succ_a[n_succ] = a
-                    succ_pos[n_succ] = pos[v]
-                    succ_mask[n_succ] = _view_mask(free, cells, p, v, fov_half, reach2, memo)
+                    if pos[v] > last:
+                        succ_pos[n_succ] = -1
+                        succ_mask[n_succ] = 0
+                    else:
+                        succ_pos[n_succ] = pos[v]
+                        succ_mask[n_succ] = _view_mask(rows, cols, cells, fov, p, v, memo)
                     n_succ += 1
             for k in range(8):
                 top = -1
                 pick = -1
                 for j in range(n_succ):
-                    c = best[succ_pos[j], k] + ((succ_mask[j] >> k) & 1)
+                    c = (succ_mask[j] >> k) & 1
+                    if succ_pos[j] >= 0:
+                        c += best[succ_pos[j], k]
                     if c > top:
                         top = c
                         pick = succ_a[j]
@@ -178,7 +246,7 @@ def _summarise_source(
         for k in range(8):
             m = 0
             u = p
-            while choice[pos[u], k] >= 0:
+            while pos[u] <= last and choice[pos[u], k] >= 0:
                 u = nbr[u, choice[pos[u], k]]
                 chain[m] = u
                 m += 1
@@ -187,7 +255,7 @@ def _summarise_source(
             seen = 0
             for i in range(m - 1, -1, -1):
                 v = chain[i]
-                if (_view_mask(free, cells, p, v, fov_half, reach2, memo) >> k) & 1:
+                if (_view_mask(rows, cols, cells, fov, p, v, memo) >> k) & 1:
                     dx = float(cells[v, 0] - cells[p, 0])
                     dy = float(cells[v, 1] - cells[p, 1])
                     r = math.hypot(dx, dy)
@@ -204,13 +272,14 @@ def _summarise_source(
 
 @njit(cache=True, parallel=True)
 def summarise_all(
-    free, cells, nbr, step, dist, sources, fov_half, reach2, count, ssin, scos, box, todo, chunks
+    rows, cols, cells, nbr, step, dist, sources, fov, count, ssin, scos, box, todo, chunks
 ):
     """Fill ``count``/``ssin``/``scos`` ``(G, S)`` for the states of the ``sources`` cells and
     the goals where ``todo[g, cell]``; ``box[g, cell]`` receives the bounding box
     ``(x_lo, x_hi, y_lo, y_hi)`` of the source and its shortest-path region.
 
-    ``nbr`` ``(C, M)`` is the move table (4 or 8 moves), ``step`` ``(M,)`` the moves' lengths
+    ``rows, cols`` are :func:`blocked_prefixes` of the grid, ``fov`` its :func:`view_masks`,
+    ``nbr`` ``(C, M)`` the move table (4 or 8 moves), ``step`` ``(M,)`` the moves' lengths
     and ``dist`` ``(G, C)`` float the distance fields of ``shared.core.planning``.
 
     Sources are split into ``chunks`` contiguous runs processed in parallel, each with its own
@@ -231,13 +300,13 @@ def summarise_all(
         for i in range(lo, hi):
             _summarise_source(
                 sources[i],
-                free,
+                rows,
+                cols,
                 cells,
                 nbr,
                 step,
                 dist,
-                fov_half,
-                reach2,
+                fov,
                 count,
                 ssin,
                 scos,

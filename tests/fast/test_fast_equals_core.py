@@ -11,6 +11,7 @@ from shared.core.planning import summarise_paths
 from shared.core.policy import build_policy
 from shared.core.visibility import line_of_sight
 from shared.fast.build import build_policy_fast, path_summaries
+from shared.fast.kernels import blocked_prefixes
 from shared.fast.kernels import line_of_sight as fast_los
 from tests.helpers import small_layouts
 
@@ -39,10 +40,23 @@ def test_path_summaries_equal_core_bit_for_bit(
 @given(small_layouts(max_w=7, max_h=7, max_goals=1))
 def test_line_of_sight_equals_core(lay: Layout) -> None:
     cells = lay.cells.tolist()
-    free = np.ascontiguousarray(lay.free)
+    rows, cols = blocked_prefixes(lay.free)
     for x0, y0 in cells:
         for x1, y1 in cells:
-            assert fast_los(free, x0, y0, x1, y1) == line_of_sight(lay.free, x0, y0, x1, y1)
+            assert fast_los(rows, cols, x0, y0, x1, y1) == line_of_sight(lay.free, x0, y0, x1, y1)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_line_of_sight_equals_core_on_long_sight_lines(seed: int) -> None:
+    """Wide grids with few racks: long runs per row, many lattice corners (pinches) crossed."""
+    rng = np.random.default_rng(seed)
+    free = rng.random((17, 41)) > (0.04 + 0.05 * seed)
+    rows, cols = blocked_prefixes(free)
+    ys, xs = np.nonzero(free)
+    pick = rng.choice(xs.size, size=(4000, 2))
+    for a, b in pick.tolist():
+        x0, y0, x1, y1 = int(xs[a]), int(ys[a]), int(xs[b]), int(ys[b])
+        assert fast_los(rows, cols, x0, y0, x1, y1) == line_of_sight(free, x0, y0, x1, y1)
 
 
 @settings(max_examples=15, deadline=None)

@@ -87,7 +87,7 @@ def _shallow_sight(pre, x0, y0, sx, sy, ax, ay):
 
 
 @njit(cache=True, nogil=True)
-def line_of_sight(rows, cols, x0: int, y0: int, x1: int, y1: int) -> bool:
+def line_of_sight(rows: np.ndarray, cols: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
     """``shared.core.visibility.line_of_sight`` from :func:`blocked_prefixes` ``(rows, cols)``,
     in ``O(min(|dx|, |dy|) + 1)``: one run of tiles per row crossed (shallow segments) or per
     column (steep ones), with an early exit at the first run holding a rack."""
@@ -96,8 +96,8 @@ def line_of_sight(rows, cols, x0: int, y0: int, x1: int, y1: int) -> bool:
     sy = 1 if dy >= 0 else -1
     ax, ay = abs(dx), abs(dy)
     if ax >= ay:
-        return _shallow_sight(rows, x0, y0, sx, sy, ax, ay)
-    return _shallow_sight(cols, y0, x0, sy, sx, ay, ax)
+        return bool(_shallow_sight(rows, x0, y0, sx, sy, ax, ay))
+    return bool(_shallow_sight(cols, y0, x0, sy, sx, ay, ax))
 
 
 @njit(cache=True, nogil=True)

@@ -228,19 +228,12 @@ def mdptoolbox_ratio(layout: Layout, sweeps: int = 50) -> tuple[float, float, fl
 
 
 def _fixed_sweeps(nxt, slip, r, term, sweeps, gamma):  # type: ignore[no-untyped-def]
-    from shared.fast import kernels
+    from shared.fast.sweep import Sweeps
 
-    v = np.zeros_like(r)
-    idx = np.zeros((7, 3), dtype=np.int64)
-    w = np.zeros((7, 3))
-    for a in range(7):
-        cols = np.nonzero(slip[a])[0]
-        idx[a, : cols.size], w[a, : cols.size] = cols, slip[a, cols]
-    out = np.empty_like(v)
+    run = Sweeps(nxt, slip, np.zeros(slip.shape[0]), gamma).start(r, np.zeros_like(r), term)
     for _ in range(sweeps):
-        kernels.bellman_sweep(r, v, term, nxt, idx, w, np.zeros(7), gamma, out, np.empty(len(r)))
-        v, out = out, v
-    return v
+        run.step()
+    return run.values()
 
 
 def spawn(spec: dict[str, object]) -> dict[str, object]:

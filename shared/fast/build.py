@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from functools import partial
 
 import numba
 import numpy as np
 import numpy.typing as npt
 
 from shared.core.layout import Layout
-from shared.core.mdp import Progress
+from shared.core.mdp import Progress, ValueResult
 from shared.core.mdp import value_iteration as core_value_iteration
 from shared.core.params import ModelParams
 from shared.core.planning import (
@@ -23,6 +22,7 @@ from shared.core.planning import (
 )
 from shared.core.policy import PolicyTables, build_policy
 from shared.fast import kernels
+from shared.fast.sweep import Run, Sweeps
 
 FloatArray = npt.NDArray[np.float64]
 _CHUNKS_PER_THREAD = 8
@@ -108,37 +108,38 @@ def goal_orientations(layout: Layout, params: ModelParams) -> FloatArray:
     return orientations(count, ssin, scos)
 
 
-def compiled_sweep(
-    r: FloatArray,
-    v: FloatArray,
-    held: npt.NDArray[np.bool_],
+def value_iteration(
     next_state: npt.NDArray[np.int64],
     slip: FloatArray,
-    gamma: float,
-    action_cost: FloatArray,
-) -> tuple[FloatArray, float]:
-    """``shared.core.mdp.bellman_sweep``, compiled, with the slip matrix as at most three
-    gathers per action."""
-    n_act = slip.shape[0]
-    idx = np.zeros((n_act, 3), dtype=np.int64)
-    weight = np.zeros((n_act, 3))
-    for a in range(n_act):
-        cols = np.nonzero(slip[a])[0]
-        if cols.size > 3:
-            raise ValueError("compiled value iteration supports at most 3 outcomes per action")
-        idx[a, : cols.size] = cols
-        weight[a, : cols.size] = slip[a, cols]
-    v_out = np.empty_like(v)
-    cost = np.ascontiguousarray(action_cost, dtype=np.float64)
-    per_goal = np.empty(v.shape[0])
-    residual = kernels.bellman_sweep(
-        r, v, held, next_state, idx, weight, cost, gamma, v_out, per_goal
-    )
-    return v_out, float(residual)
+    r: FloatArray,
+    terminal: npt.NDArray[np.bool_],
+    params: ModelParams,
+    progress: Progress | None = None,
+    unreachable: npt.NDArray[np.bool_] | None = None,
+    action_cost: FloatArray | None = None,
+) -> ValueResult:
+    """``shared.core.mdp.value_iteration`` (same arguments, stop rule, progress and errors)
+    driving the compiled state-major sweep (:mod:`shared.fast.sweep`): the same values."""
+    cost = np.zeros(slip.shape[0]) if action_cost is None else np.asarray(action_cost, float)
+    sweeps = Sweeps(next_state, slip, cost, params.gamma)
+    run: Run | None = None
 
+    def sweep(
+        r: FloatArray, v: FloatArray, held: npt.NDArray[np.bool_], *_: object
+    ) -> tuple[FloatArray, float]:
+        # The core's loop passes back what the previous call returned, so the run started on
+        # the first call carries the values from sweep to sweep.
+        nonlocal run
+        if run is None:
+            run = sweeps.start(r, v, held)
+        residual = run.step()
+        return run.view(), residual
 
-value_iteration = partial(core_value_iteration, sweep=compiled_sweep)
-"""``shared.core.mdp.value_iteration`` driving :func:`compiled_sweep`."""
+    result = core_value_iteration(
+        next_state, slip, r, terminal, params, progress, unreachable, sweep=sweep,
+        action_cost=cost,
+    )  # fmt: skip
+    return replace(result, v=np.ascontiguousarray(result.v))
 
 
 def build_policy_fast(

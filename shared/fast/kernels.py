@@ -322,45 +322,79 @@ def summarise_all(
             )
 
 
-@njit(cache=True, parallel=True)
-def bellman_sweep(r, v, held, next_state, slip_idx, slip_p, action_cost, gamma, v_out, per_goal):
-    """One synchronous Bellman backup for all hypotheses; returns ``sum |v_out - v|``.
+SWEEP_CHUNK = 2048
+"""States per work item of :func:`bellman_sweep` (fixed, so that every per-goal sum is added
+in the same order whatever the number of threads or of goals swept together)."""
 
-    ``per_goal`` ``(G,)`` receives each hypothesis' own ``sum |v_out - v|``; the result is
-    :func:`residual_sum` of it, so goal shards swept apart add up to exactly the same figure.
+
+@njit(cache=True, parallel=True)
+def bellman_sweep(
+    r, v, held, next_state, slip_idx, slip_p, action_cost, gamma, v_out, w, partial, per_goal
+):
+    """One synchronous Bellman backup for all hypotheses, values held state-major.
+
+    Each ``(state, goal)`` value is computed with the operations, in the order, of
+    ``shared.core.mdp.bellman_sweep`` (``q = -c_a``, then ``q += p * w`` for each non-zero
+    slip weight in column order, the first maximum), so the values are the same bit for bit;
+    one pass over the successor table serves every goal.
 
     Args:
-        r, v: ``(G, S)`` entry rewards and current values.
-        held: ``(G, S)`` bool, states whose value is fixed (terminal or unreachable).
+        r, v: ``(S, G)`` entry rewards and current values.
+        held: ``(S, G)`` bool, states whose value is fixed (terminal or unreachable).
         next_state: ``(S, A)`` realised-action successors.
         slip_idx, slip_p: ``(A, 3)`` the non-zero columns of each slip row and their weights
             (padded with weight 0).
         action_cost: ``(A,)`` extra cost of each intended action.
+        v_out: ``(S, G)`` receives the new values; ``w`` ``(S, G)`` is scratch.
+        partial: ``(ceil(S / SWEEP_CHUNK), G)`` scratch.
+        per_goal: ``(G,)`` receives each hypothesis' ``sum |v_out - v|``, added chunk by chunk
+            of :data:`SWEEP_CHUNK` states in state order.
     """
-    n_goals, n_states = r.shape
+    n_states, n_goals = r.shape
     n_act = slip_idx.shape[0]
-    for g in prange(n_goals):
-        w = np.empty(n_states)
-        for s in range(n_states):
-            w[s] = r[g, s] + gamma * v[g, s]
-        acc = 0.0
-        for s in range(n_states):
-            if held[g, s]:
-                v_out[g, s] = v[g, s]
-                continue
-            top = -np.inf
+    n_real = next_state.shape[1]
+    n_chunks = partial.shape[0]
+    for c in prange(n_chunks):
+        for s in range(c * SWEEP_CHUNK, min(n_states, (c + 1) * SWEEP_CHUNK)):
+            for g in range(n_goals):
+                w[s, g] = r[s, g] + gamma * v[s, g]
+    for c in prange(n_chunks):
+        acc = np.zeros(n_goals)
+        top = np.empty(n_goals)
+        q = np.empty(n_goals)
+        near = np.empty((n_real, n_goals))
+        for s in range(c * SWEEP_CHUNK, min(n_states, (c + 1) * SWEEP_CHUNK)):
+            for b in range(n_real):
+                ns = next_state[s, b]
+                for g in range(n_goals):
+                    near[b, g] = w[ns, g]
+            for g in range(n_goals):
+                top[g] = -np.inf
             for a in range(n_act):
-                q = -action_cost[a]
+                for g in range(n_goals):
+                    q[g] = -action_cost[a]
                 for j in range(3):
                     p = slip_p[a, j]
                     if p != 0.0:
-                        q += p * w[next_state[s, slip_idx[a, j]]]
-                if q > top:
-                    top = q
-            v_out[g, s] = top
-            acc += abs(top - v[g, s])
-        per_goal[g] = acc
-    return per_goal.sum()
+                        b = slip_idx[a, j]
+                        for g in range(n_goals):
+                            q[g] += p * near[b, g]
+                for g in range(n_goals):
+                    if q[g] > top[g]:
+                        top[g] = q[g]
+            for g in range(n_goals):
+                if held[s, g]:
+                    v_out[s, g] = v[s, g]
+                else:
+                    v_out[s, g] = top[g]
+                    acc[g] += abs(top[g] - v[s, g])
+        for g in range(n_goals):
+            partial[c, g] = acc[g]
+    for g in range(n_goals):
+        total = 0.0
+        for c in range(n_chunks):
+            total += partial[c, g]
+        per_goal[g] = total
 
 
 @njit(cache=True)

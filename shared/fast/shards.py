@@ -40,6 +40,7 @@ from shared.core.params import ModelParams
 from shared.core.policy import PolicyTables, goal_cell_array
 from shared.fast import kernels
 from shared.fast.build import orientations, path_summaries
+from shared.fast.sweep import Sweeps
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -79,36 +80,14 @@ def shard_ranges(n_goals: int, n_shards: int) -> list[tuple[int, int]]:
     return [(bounds[i], bounds[i + 1]) for i in range(n)]
 
 
-class _Sweeper:
-    """The compiled Bellman backup of one layout and model, for any subset of its goals."""
-
-    def __init__(self, layout: Layout, params: ModelParams) -> None:
-        slip = slip_matrix(params.slip_eps, params.connectivity)
-        self.next_state = next_state_table(layout, params.connectivity)
-        self.slip = slip
-        self.cost = np.ascontiguousarray(action_costs(params.connectivity, params.eps_r), float)
-        self.gamma = params.gamma
-        n_act = slip.shape[0]
-        self.idx = np.zeros((n_act, 3), dtype=np.int64)
-        self.weight = np.zeros((n_act, 3))
-        for a in range(n_act):
-            cols = np.nonzero(slip[a])[0]
-            if cols.size > 3:
-                raise ValueError("compiled value iteration supports at most 3 outcomes per action")
-            self.idx[a, : cols.size] = cols
-            self.weight[a, : cols.size] = slip[a, cols]
-
-    def __call__(
-        self, r: FloatArray, v: FloatArray, held: npt.NDArray[np.bool_]
-    ) -> tuple[FloatArray, FloatArray, float]:
-        """One sweep: ``(v_new, per-goal residuals (K,), their sum)``."""
-        v_out = np.empty_like(v)
-        per_goal = np.empty(v.shape[0])
-        total = kernels.bellman_sweep(
-            r, v, held, self.next_state, self.idx, self.weight, self.cost, self.gamma, v_out,
-            per_goal,
-        )  # fmt: skip
-        return v_out, per_goal, float(total)
+def _sweeps(layout: Layout, params: ModelParams) -> Sweeps:
+    """The compiled Bellman backup of ``layout`` and ``params``, for any subset of its goals."""
+    return Sweeps(
+        next_state_table(layout, params.connectivity),
+        slip_matrix(params.slip_eps, params.connectivity),
+        action_costs(params.connectivity, params.eps_r),
+        params.gamma,
+    )
 
 
 def _start(
@@ -137,12 +116,12 @@ def build_shard(layout: Layout, params: ModelParams, first: int, stop: int) -> G
     count, ssin, scos, box = path_summaries(sub, params)
     theta = orientations(count, ssin, scos)
     r, held, v = _start(sub, params, theta)
-    sweep = _Sweeper(sub, params)
+    run = _sweeps(sub, params).start(r, v, held)
     total = np.inf
     for it in range(1, params.max_iterations + 1):
-        v, per_goal, total = sweep(r, v, held)
+        total = run.step()
         if total < params.eta:
-            return GoalShard(first, stop, theta, box, v, per_goal, it)
+            return GoalShard(first, stop, theta, box, run.values(), run.per_goal.copy(), it)
     raise _not_converged(params, total)
 
 
@@ -156,7 +135,7 @@ def merge_shards(layout: Layout, params: ModelParams, shards: Sequence[GoalShard
     for s in parts:
         if s.v.shape != (s.stop - s.first, layout.n_states):
             raise ValueError(f"shard [{s.first}, {s.stop}) has values of shape {s.v.shape}")
-    sweep = _Sweeper(layout, params)
+    sweeps = _sweeps(layout, params)
     joint = max(s.iterations for s in parts)
     values, residuals = [], []
     for s in parts:  # bring every shard to the sweep where the last one stopped
@@ -164,8 +143,10 @@ def merge_shards(layout: Layout, params: ModelParams, shards: Sequence[GoalShard
         if s.iterations < joint:
             r, held, _ = _start(replace(layout, goals=layout.goals[s.first : s.stop]), params,
                                 s.theta_goal)  # fmt: skip
+            run = sweeps.start(r, v, held)
             for _ in range(s.iterations, joint):
-                v, per_goal, _total = sweep(r, v, held)
+                run.step()
+            v, per_goal = run.values(), run.per_goal.copy()
         values.append(v)
         residuals.append(per_goal)
     theta = np.concatenate([s.theta_goal for s in parts])
@@ -173,12 +154,22 @@ def merge_shards(layout: Layout, params: ModelParams, shards: Sequence[GoalShard
     v = np.ascontiguousarray(np.concatenate(values))
     total = float(kernels.residual_sum(np.concatenate(residuals)))
     it = joint
-    while not total < params.eta:
-        if it >= params.max_iterations:
-            raise _not_converged(params, total)
-        v, _per_goal, total = sweep(r, v, held)
-        it += 1
-    q = q_values(sweep.next_state, sweep.slip, r, v, params.gamma, sweep.cost)
+    if not total < params.eta:
+        run = sweeps.start(r, v, held)
+        while not total < params.eta:
+            if it >= params.max_iterations:
+                raise _not_converged(params, total)
+            total = run.step()
+            it += 1
+        v = run.values()
+    q = q_values(
+        sweeps.next_state,
+        slip_matrix(params.slip_eps, params.connectivity),
+        r,
+        v,
+        params.gamma,
+        sweeps.cost,
+    )
     for arr in (q, v, theta):
         arr.setflags(write=False)
     return PolicyTables(

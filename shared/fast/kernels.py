@@ -369,7 +369,6 @@ def bellman_sweep(
     """
     n_states, n_goals = r.shape
     n_act = slip_idx.shape[0]
-    n_real = next_state.shape[1]
     n_chunks = partial.shape[0]
     for c in prange(n_chunks):
         for s in range(c * SWEEP_CHUNK, min(n_states, (c + 1) * SWEEP_CHUNK)):
@@ -379,32 +378,25 @@ def bellman_sweep(
         acc = np.zeros(n_goals)
         top = np.empty(n_goals)
         q = np.empty(n_goals)
-        near = np.empty((n_real, n_goals))
         for s in range(c * SWEEP_CHUNK, min(n_states, (c + 1) * SWEEP_CHUNK)):
-            for b in range(n_real):
-                ns = next_state[s, b]
-                for g in range(n_goals):
-                    near[b, g] = w[ns, g]
-            for g in range(n_goals):
-                top[g] = -np.inf
+            top[:] = -np.inf
             for a in range(n_act):
-                for g in range(n_goals):
-                    q[g] = -action_cost[a]
+                q[:] = -action_cost[a]
                 for j in range(3):
                     p = slip_p[a, j]
                     if p != 0.0:
-                        b = slip_idx[a, j]
+                        row = w[next_state[s, slip_idx[a, j]]]
                         for g in range(n_goals):
-                            q[g] += p * near[b, g]
+                            q[g] += p * row[g]
                 for g in range(n_goals):
-                    if q[g] > top[g]:
-                        top[g] = q[g]
+                    top[g] = max(top[g], q[g])  # the first of equal gains, as the core's
+            held_s, v_s, out_s = held[s], v[s], v_out[s]
             for g in range(n_goals):
-                if held[s, g]:
-                    v_out[s, g] = v[s, g]
+                if held_s[g]:
+                    out_s[g] = v_s[g]
                 else:
-                    v_out[s, g] = top[g]
-                    acc[g] += abs(top[g] - v[s, g])
+                    out_s[g] = top[g]
+                    acc[g] += abs(top[g] - v_s[g])
         for g in range(n_goals):
             partial[c, g] = acc[g]
     for g in range(n_goals):

@@ -95,29 +95,20 @@ def float32_is_safe(q: npt.NDArray[np.float64]) -> bool:
 
 def decisions_kept(q: npt.NDArray[np.float64], q32: npt.NDArray[Any]) -> bool:
     """True when gains ``q32`` (one hypothesis, ``(S, A)``, e.g. rounded) make the same
-    decisions as ``q`` and move no observation by more than ``OBS_TOL``."""
-    q32 = np.asarray(q32, dtype=np.float64)
-    scale = np.maximum(1.0, np.abs(q).max(axis=1))
-    tie = TIE_REL * scale
-    rows = np.arange(q.shape[0])
-    best64, worst64 = q.max(axis=1), q.min(axis=1)
-    if np.any(q[rows, np.argmax(q32, axis=1)] < best64 - tie):
-        return False
-    if np.any(q[rows, np.argmin(q32, axis=1)] > worst64 + tie):
-        return False
-    stay = int(Action.STAY)
-    gap64 = q - q[:, stay : stay + 1]
-    gap32 = q32 - q32[:, stay : stay + 1]
-    flipped = (gap64 >= -1e-9 * scale[:, None]) != (
-        gap32 >= -1e-9 * np.maximum(1.0, np.abs(q32).max(axis=1))[:, None]
-    )
-    if np.any(flipped & (np.abs(gap64) > tie[:, None])):
-        return False
-    spread = np.where(best64 - worst64 > 0, best64 - worst64, 1.0)[:, None]
-    lo32, hi32 = q32.min(axis=1, keepdims=True), q32.max(axis=1, keepdims=True)
-    spread32 = np.where(hi32 - lo32 > 0, hi32 - lo32, 1.0)
-    obs64 = (q - worst64[:, None]) / spread
-    return bool(np.abs(obs64 - (q32 - lo32) / spread32).max() <= OBS_TOL)
+    decisions as ``q`` and move no observation by more than ``OBS_TOL``.
+
+    Per state: the action ``q32`` ranks best (worst; the first of equals) is within a relative
+    ``TIE_REL`` of the best (worst) by ``q``; no action's consistency (gain at least that of
+    ``stay``, to a relative 1e-9) flips unless ``q`` ties it with ``stay`` within ``TIE_REL``;
+    and every observation (the gain scaled to ``[0, 1]`` between the state's worst and best)
+    moves by at most ``OBS_TOL``. Compiled (one pass over the states): a save checks every
+    goal of the tables.
+    """
+    from shared.fast import kernels  # numba: imported where it is used
+
+    q64 = np.ascontiguousarray(q, dtype=np.float64)
+    r64 = np.ascontiguousarray(q32, dtype=np.float64)
+    return bool(kernels.decisions_kept(q64, r64, int(Action.STAY), TIE_REL, OBS_TOL))
 
 
 def _compact(tables: PolicyTables) -> bool:

@@ -410,3 +410,47 @@ def bellman_sweep(
 def residual_sum(per_goal):
     """``per_goal.sum()`` as :func:`bellman_sweep` adds it (the stop rule's figure)."""
     return per_goal.sum()
+
+
+@njit(cache=True)
+def decisions_kept(q, q32, stay, tie_rel, obs_tol):  # type: ignore[no-untyped-def]
+    """``shared.policy_store.decisions_kept`` in one pass over the states (same expressions,
+    so the same answer): ``q``, ``q32`` ``(S, A)`` float64, ``stay`` the index of ``stay``."""
+    n_states, n_act = q.shape
+    for s in range(n_states):
+        best64 = q[s, 0]
+        worst64 = q[s, 0]
+        hi32 = q32[s, 0]
+        lo32 = q32[s, 0]
+        arg_hi32 = 0
+        arg_lo32 = 0
+        big64 = abs(q[s, 0])
+        big32 = abs(q32[s, 0])
+        for a in range(1, n_act):
+            best64 = max(best64, q[s, a])
+            worst64 = min(worst64, q[s, a])
+            if q32[s, a] > hi32:
+                hi32 = q32[s, a]
+                arg_hi32 = a
+            if q32[s, a] < lo32:
+                lo32 = q32[s, a]
+                arg_lo32 = a
+            big64 = max(big64, abs(q[s, a]))
+            big32 = max(big32, abs(q32[s, a]))
+        scale = max(1.0, big64)
+        scale32 = max(1.0, big32)
+        tie = tie_rel * scale
+        if q[s, arg_hi32] < best64 - tie or q[s, arg_lo32] > worst64 + tie:
+            return False
+        spread = best64 - worst64 if best64 - worst64 > 0 else 1.0
+        spread32 = hi32 - lo32 if hi32 - lo32 > 0 else 1.0
+        for a in range(n_act):
+            gap64 = q[s, a] - q[s, stay]
+            gap32 = q32[s, a] - q32[s, stay]
+            if (gap64 >= -1e-9 * scale) != (gap32 >= -1e-9 * scale32) and abs(gap64) > tie:
+                return False
+            obs64 = (q[s, a] - worst64) / spread
+            obs32 = (q32[s, a] - lo32) / spread32
+            if not abs(obs64 - obs32) <= obs_tol:
+                return False
+    return True

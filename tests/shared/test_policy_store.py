@@ -258,3 +258,47 @@ def test_find_verifies_a_file_without_decoding_it(tmp_path: Path) -> None:
     data = built.path.read_bytes()
     built.path.write_bytes(data[:100] + bytes([data[100] ^ 1]) + data[101:])
     assert cache.find(LAY, ModelParams()) is None  # fails its checksum
+
+
+def _decisions_kept_by_arrays(q: np.ndarray, q32: np.ndarray) -> bool:
+    """The rule of ``decisions_kept`` written over whole arrays (numpy), as a reference."""
+    from shared.core.actions import Action
+    from shared.policy_store import OBS_TOL, TIE_REL
+
+    scale = np.maximum(1.0, np.abs(q).max(axis=1))
+    tie = TIE_REL * scale
+    rows = np.arange(q.shape[0])
+    best64, worst64 = q.max(axis=1), q.min(axis=1)
+    if np.any(q[rows, np.argmax(q32, axis=1)] < best64 - tie):
+        return False
+    if np.any(q[rows, np.argmin(q32, axis=1)] > worst64 + tie):
+        return False
+    stay = int(Action.STAY)
+    gap64 = q - q[:, stay : stay + 1]
+    gap32 = q32 - q32[:, stay : stay + 1]
+    flipped = (gap64 >= -1e-9 * scale[:, None]) != (
+        gap32 >= -1e-9 * np.maximum(1.0, np.abs(q32).max(axis=1))[:, None]
+    )
+    if np.any(flipped & (np.abs(gap64) > tie[:, None])):
+        return False
+    spread = np.where(best64 - worst64 > 0, best64 - worst64, 1.0)[:, None]
+    lo32, hi32 = q32.min(axis=1, keepdims=True), q32.max(axis=1, keepdims=True)
+    spread32 = np.where(hi32 - lo32 > 0, hi32 - lo32, 1.0)
+    obs64 = (q - worst64[:, None]) / spread
+    return bool(np.abs(obs64 - (q32 - lo32) / spread32).max() <= OBS_TOL)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_decisions_kept_follows_its_rule(seed: int) -> None:
+    """The compiled check against the rule over whole arrays, on gains rounded, nudged by
+    amounts around each tolerance, with ties and with actions equal to ``stay``."""
+    from shared.policy_store import decisions_kept
+
+    rng = np.random.default_rng(seed)
+    q = -rng.uniform(0.0, 400.0, size=(300, 7))
+    q[rng.random(300) < 0.2, 3] = q[rng.random(300) < 0.2, 6].mean()  # some ties with stay
+    q[::7, 1] = q[::7, 0]  # exact ties for the best
+    scale = rng.choice([0.0, 1e-9, 1e-7, 1e-5, 1e-3, 1.0])
+    nudged = q + scale * rng.standard_normal(q.shape) * (rng.random(q.shape) < 0.05)
+    for q32 in (q.astype(np.float32).astype(np.float64), nudged):
+        assert decisions_kept(q, q32) == _decisions_kept_by_arrays(q, q32)

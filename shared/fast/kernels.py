@@ -413,7 +413,7 @@ def residual_sum(per_goal):
 
 
 @njit(cache=True)
-def decisions_kept(q, q32, stay, tie_rel, obs_tol):  # type: ignore[no-untyped-def]
+def decisions_kept(q, q32, stay, tie_rel, obs_tol):
     """``shared.policy_store.decisions_kept`` in one pass over the states (same expressions,
     so the same answer): ``q``, ``q32`` ``(S, A)`` float64, ``stay`` the index of ``stay``."""
     n_states, n_act = q.shape

@@ -108,3 +108,31 @@ def test_progress_is_reported_in_batches() -> None:
     paths = [f for phase, f in seen if phase == "vision-biased paths"]
     assert paths and paths[-1] == 1.0 and paths == sorted(paths)
     assert any(phase == "value iteration" for phase, _ in seen)
+
+
+@pytest.mark.parametrize(
+    ("fov", "reach", "conn", "holes"),
+    [(120.0, None, 4, 0.0), (360.0, None, 8, 0.0), (90.0, 6.0, 4, 0.15), (120.0, None, 8, 0.1)],
+)
+def test_path_summaries_equal_core_on_a_block_warehouse(
+    fov: float, reach: float | None, conn: int, holes: float
+) -> None:
+    """Long aisles (long sight lines, large shortest-path regions, paths that leave sight and
+    come back into it past gaps cut in the racks), against the pure core bit for bit."""
+    from dataclasses import replace
+
+    from shared.core.generator import warehouse_layout
+
+    lay = warehouse_layout(4, 2, 5, 3, 1, 2, n_goals=4, seed=3)
+    free = lay.free.copy()
+    rng = np.random.default_rng(7)
+    free |= rng.random(free.shape) < holes  # gaps in the racks (goals' cells stay free)
+    lay = replace(lay, free=free)
+    params = ModelParams(fov_deg=fov, vision_range_m=reach, connectivity=conn)
+    count, ssin, scos, _ = path_summaries(lay, params)
+    states = np.arange(lay.n_states)
+    for g in range(len(lay.goals)):
+        core = summarise_paths(lay, params, g, states)
+        assert np.array_equal(count[g], core.count)
+        assert np.array_equal(ssin[g], core.sum_sin)
+        assert np.array_equal(scos[g], core.sum_cos)

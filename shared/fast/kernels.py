@@ -193,7 +193,6 @@ def _summarise_source(
     succ_a = np.empty(n_moves, np.int64)
     succ_pos = np.empty(n_moves, np.int64)
     succ_mask = np.empty(n_moves, np.int64)
-    last_k = np.zeros(8, np.int64)
     for g in range(dist.shape[0]):
         if not todo[g, p] or dist[g, p] <= 0.0:
             continue
@@ -213,23 +212,14 @@ def _summarise_source(
         # Cells after the last one visible in the queue are invisible, and so is everything
         # downstream of them (later in the queue): their best count is 0 and they add nothing
         # to any sum, so the programme and the paths stop there.
-        # The same per heading: past its last visible cell a heading's count stays 0 and its
-        # choice is the first successor (the tie rule).
         last = 0
-        seen_k = 0
-        for k in range(8):
-            last_k[k] = 0
         for i in range(n - 1, 0, -1):
-            fresh = _view_mask(rows, cols, cells, fov, p, queue[i], memo) & ~seen_k
-            if fresh != 0:
-                if seen_k == 0:
-                    last = i
-                for k in range(8):
-                    if (fresh >> k) & 1:
-                        last_k[k] = i
-                seen_k |= fresh
-                if seen_k == 255:
-                    break
+            if _view_mask(rows, cols, cells, fov, p, queue[i], memo) != 0:
+                last = i
+                break
+        # Likewise per heading: until a successor visible with heading k has been met, every
+        # count of k is 0 and its choice is the first successor (the tie rule).
+        seen_k = 0
         for i in range(last, -1, -1):
             u = queue[i]
             n_succ = 0
@@ -243,9 +233,10 @@ def _summarise_source(
                     else:
                         succ_pos[n_succ] = pos[v]
                         succ_mask[n_succ] = _view_mask(rows, cols, cells, fov, p, v, memo)
+                    seen_k |= succ_mask[n_succ]
                     n_succ += 1
             for k in range(8):
-                if i >= last_k[k]:
+                if not (seen_k >> k) & 1:
                     best[i, k] = 0
                     choice[i, k] = succ_a[0] if n_succ > 0 else -1
                     continue
@@ -263,7 +254,7 @@ def _summarise_source(
         for k in range(8):
             m = 0
             u = p
-            while pos[u] <= last_k[k] and choice[pos[u], k] >= 0:
+            while pos[u] <= last and choice[pos[u], k] >= 0:
                 u = nbr[u, choice[pos[u], k]]
                 chain[m] = u
                 m += 1

@@ -1,5 +1,5 @@
 """Zenoh channel handlers whose depth the tracker can report: :class:`Channel` read by the
-serving loop itself, :class:`Feed` read on a thread of its own (the poses').
+serving loop itself, and :class:`Feed` (the poses'), which the loop can also wait on.
 
 A ``zenoh.handlers.FifoChannel`` does not say how many items wait in it. :class:`Channel` reads
 one in refills: when nothing it took is left, it takes every waiting item (at most the
@@ -76,59 +76,52 @@ class BlockingReceiver(Receiver, Protocol):
     def recv(self) -> Any: ...
 
 
-class Feed:
-    """A zenoh handler read on a thread of its own, handed to the serving loop in batches.
+class Feed(Channel):
+    """A :class:`Channel` whose loop can wait for the next item instead of sleeping.
 
-    The thread blocks in the handler's ``recv`` (the interpreter lock is released meanwhile),
-    takes every item waiting behind the first (at most ``capacity``) and hands them over at
-    once; so an item wakes a loop waiting in :meth:`wait` straight away, and the loop needs no
-    short sleeps to see it soon. The next batch is taken once the loop has taken this one (so
-    under load the thread takes the interpreter lock once per ``capacity`` items, not per
-    few). ``try_recv``, ``depth`` and ``full`` are :class:`Channel`'s: items taken off the
-    handler and not handled yet, and batches of a whole capacity (the handler was found full:
-    zenoh was holding deliveries back meanwhile, as with :class:`Channel`).
+    The loop reads the handler itself in refills, as :class:`Channel` does, while it has work
+    (so a busy loop pays nothing more). When it runs out it calls :meth:`wait`: that hands the
+    reading to a thread of its own, blocked in the handler's ``recv`` (the interpreter lock
+    released), and the first item that comes wakes the loop at once; the thread then gives
+    the reading back (the loop refills behind that item, so the order is kept). Until an item
+    comes the loop does not touch the handler, and :meth:`try_recv` gives ``None``.
 
     Args:
         handler: The subscriber's handler (``Subscriber.handler`` of a ``FifoChannel``).
         capacity: The handler's capacity.
 
-    Attributes:
-        full: Batches that took a whole capacity.
-
     >>> import queue
     >>> class Fake:
-    ...     def __init__(self, items): self.q = queue.SimpleQueue(); [self.q.put(i) for i in items]
+    ...     def __init__(self): self.q = queue.SimpleQueue()
     ...     def recv(self):
     ...         item = self.q.get()
     ...         if item is None: raise RuntimeError("closed")
     ...         return item
     ...     def try_recv(self): return None if self.q.empty() else self.q.get()
-    >>> f = Feed(Fake("abc"), 4)
-    >>> f.start(); f.wait(5.0)
+    >>> f = Feed(Fake(), 4)
+    >>> f.start(); f.try_recv(), f.wait(0.01)
+    (None, False)
+    >>> _ = [f.handler.q.put(i) for i in "abc"]; f.wait(5.0)
     True
-    >>> [f.try_recv() for _ in range(3)], f.try_recv(), f.depth()
-    (['a', 'b', 'c'], None, 0)
+    >>> [f.try_recv() for _ in range(4)]
+    ['a', 'b', 'c', None]
     >>> f.handler.q.put(None); f.close()
     """
 
     def __init__(self, handler: BlockingReceiver, capacity: int) -> None:
-        if capacity < 1:
-            raise ValueError("a channel holds at least one item")
-        self.handler = handler
-        self.capacity = capacity
-        self.full = 0
+        super().__init__(handler, capacity)
+        self._recv = handler.recv
         self._cond = threading.Condition(threading.Lock())
-        self._waiting: deque[Any] = deque()  # handed over by the thread, not taken yet
-        self._taken: deque[Any] = deque()  # the loop's
+        self._armed = False  # the thread reads the handler (the loop does not meanwhile)
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="feed", daemon=True)
 
     def start(self) -> None:
-        """Start the receiving thread."""
+        """Start the waiting thread."""
         self._thread.start()
 
     def close(self, timeout: float = 5.0) -> None:
-        """Stop handing over and wait for the thread (it ends once the handler is closed: the
+        """Stop the thread (one blocked in ``recv`` ends once the handler is closed: the
         subscriber undeclared)."""
         with self._cond:
             self._closed = True
@@ -137,51 +130,35 @@ class Feed:
             self._thread.join(timeout)
 
     def _run(self) -> None:
-        recv, pull, cap, cond = self.handler.recv, self.handler.try_recv, self.capacity, self._cond
+        cond = self._cond
         while True:
-            with cond:  # one batch at a time: the next once the loop has taken this one
-                while self._waiting and not self._closed:
+            with cond:
+                while not self._armed and not self._closed:
                     cond.wait()
                 if self._closed:
                     return
             try:
-                batch = [recv()]
+                item = self._recv()
             except Exception:  # the handler is closed (zenoh.ZError): nothing more comes
                 return
-            for _ in range(cap - 1):
-                item = pull()
-                if item is None:
-                    break
-                batch.append(item)
-            else:
-                self.full += 1
             with cond:
-                if self._closed:
-                    return
-                self._waiting.extend(batch)
+                self._taken.append(item)
+                self._armed = False
                 cond.notify_all()
 
     def try_recv(self) -> Any:
-        """The next item, ``None`` when none waits."""
-        taken = self._taken
-        if not taken:
-            if not self._waiting:
-                return None
-            with self._cond:
-                self._taken, self._waiting = self._waiting, taken
-                self._cond.notify_all()
-            taken = self._taken
-        return taken.popleft()
+        """The next item, ``None`` when none waits (or while the thread waits for one)."""
+        if not self._taken and self._armed:
+            return None
+        return super().try_recv()
 
     def wait(self, timeout: float) -> bool:
-        """Wait until an item waits or ``timeout`` seconds have passed; True if one does."""
-        if self._taken or self._waiting:
-            return True
+        """Wait until an item comes or ``timeout`` seconds have passed; True if one did."""
         with self._cond:
-            if not self._waiting:
-                self._cond.wait(timeout)
-            return bool(self._waiting)
-
-    def depth(self) -> int:
-        """Items taken off the handler and not handled yet."""
-        return len(self._taken) + len(self._waiting)
+            if self._taken:
+                return True
+            if not self._armed:
+                self._armed = True
+                self._cond.notify_all()
+            self._cond.wait(timeout)
+            return bool(self._taken)

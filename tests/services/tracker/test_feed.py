@@ -1,5 +1,5 @@
-"""The poses' channel read on a thread of its own (``Feed``): a real zenoh subscriber on
-loopback, and a handler whose deliveries the test controls for the bounds."""
+"""The poses' channel, which the serving loop can wait on (``Feed``): a real zenoh subscriber
+on loopback, and a handler whose deliveries the test controls."""
 
 from __future__ import annotations
 
@@ -36,25 +36,24 @@ def test_a_put_wakes_a_waiting_loop_and_every_sample_comes_in_order(endpoint: st
         feed = Feed(sub.handler, 64)
         feed.start()
         assert feed.wait(0.01) is False and feed.try_recv() is None  # nothing yet
-        woke = threading.Event()
-        threading.Thread(target=lambda: feed.wait(30.0) and woke.set()).start()
-        wait_until("the subscriber to be known", lambda: pub.put("feed/w0", b"0") or woke.wait(0.2))
-        got = []
-        while (sample := feed.try_recv()) is not None:
-            got.append(sample.payload.to_bytes())
-        assert got and all(g == b"0" for g in got)
-        for i in range(1, 200):
-            pub.put(f"feed/w{i % 3}", str(i).encode())
 
-        def take() -> bool:
-            while (sample := feed.try_recv()) is not None:
-                got.append(sample.payload.to_bytes())
-            return got[-1] == b"199"
+        def publish() -> None:
+            for i in range(200):
+                pub.put(f"feed/w{i % 3}", str(i).encode())
 
-        wait_until("every sample", take)
-        numbers = [int(g) for g in got if g != b"0"]
-        assert numbers == list(range(1, 200)) and feed.depth() == 0
-        sub.undeclare()  # closes the handler: the thread ends
+        wait_until("the subscriber to be known", lambda: pub.put("feed/x", b"-1") or feed.wait(0.2))
+        threading.Timer(0.1, publish).start()
+        got: list[int] = []
+        while len(got) < 200:
+            sample = feed.try_recv()
+            if sample is None:
+                assert feed.wait(20.0), "a put wakes the wait"
+                continue
+            if str(sample.key_expr) != "feed/x":
+                got.append(int(sample.payload.to_bytes()))
+        assert got == list(range(200)) and feed.depth() == 0
+        sub.undeclare()  # closes the handler: a thread blocked in recv ends
+        feed.wait(0.01)
         feed.close()
         assert not feed._thread.is_alive()
     finally:
@@ -85,22 +84,19 @@ class Handler:
         return item
 
 
-def test_one_batch_of_at_most_a_capacity_at_a_time_and_whole_ones_are_counted_full() -> None:
+def test_the_waiting_thread_takes_one_item_and_gives_the_reading_back() -> None:
     handler = Handler()
-    for i in range(10):
-        handler.q.put(i)
     feed = Feed(handler, 4)
     feed.start()
-    # the thread hands over one capacity, and takes no more until the loop has taken it
-    wait_until("a capacity handed over", lambda: feed.depth() == 4)
-    assert handler.q.qsize() == 6 and feed.full == 1  # the batch took a whole capacity
-    got = [feed.try_recv()]
-    wait_until("the next batch", lambda: handler.q.qsize() == 2)
-    assert feed.depth() == 3 + 4 and feed.full == 2
-    got += [feed.try_recv() for _ in range(7)]
-    wait_until("the rest", lambda: feed.depth() == 2)
-    got += [feed.try_recv(), feed.try_recv(), feed.try_recv()]
-    assert got == [*range(10), None] and feed.full == 2
+    assert feed.wait(0.01) is False  # armed: the thread waits in recv
+    assert feed.try_recv() is None  # and the loop leaves the handler alone meanwhile
+    for i in range(10):
+        handler.q.put(i)
+    assert feed.wait(20.0) is True
+    # the thread took the first, the loop refills behind it, a capacity at a time
+    got = [feed.try_recv() for _ in range(11)]
+    assert got == [*range(10), None]
+    assert feed.full == 2  # two refills took a whole capacity (1-4 and 5-8)
     handler.q.put(None)
     feed.close()
     assert not feed._thread.is_alive()
@@ -108,12 +104,8 @@ def test_one_batch_of_at_most_a_capacity_at_a_time_and_whole_ones_are_counted_fu
         Feed(handler, 0)
 
 
-def test_closing_releases_a_thread_waiting_for_the_loop() -> None:
-    handler = Handler()
-    for i in range(6):
-        handler.q.put(i)
-    feed = Feed(handler, 3)
+def test_closing_ends_a_thread_that_is_not_waiting() -> None:
+    feed = Feed(Handler(), 3)
     feed.start()
-    wait_until("a capacity handed over", lambda: feed.depth() == 3)
-    feed.close()  # the thread waits for the loop to take the batch: closing ends it
-    assert not feed._thread.is_alive() and feed.depth() == 3 and handler.q.qsize() == 3
+    feed.close()
+    assert not feed._thread.is_alive() and feed.depth() == 0

@@ -1,19 +1,23 @@
 """CPU cost of the tracker's pose path in one process, without zenoh. One command::
 
     .venv/bin/python bench/tracker_step.py [--tree DIR] [--passes 3]
+                                           [--layout MAP] [--goals 10] [--model paper]
 
 The tracker's handlers (``services.tracker.service.Tracker.on_pose``: decode, route, the core's
 ``advance``, encode every estimate) are fed the payloads of ``bench/tracker_load.py``'s burst
-on the paper layout (100 workers walking the paper scenario at 10 Hz, 36,000 poses), the tables
-built first and not timed. Printed: CPU microseconds per pose (process time, best of the
-passes) of the whole path, of decoding alone and of the core alone. ``--tree DIR`` runs
-another checkout's code (for a ratio, run both one after the other).
+on the paper layout (100 workers walking the paper scenario at 10 Hz, 36,000 poses), or with
+``--layout`` on a Moving AI map as ``bench/tracker_load.py`` makes it (``--goals`` pick
+locations, the ``--model`` profile; each worker its own seeded route over the floor, the same
+length), the tables built first and not timed. Printed: CPU microseconds per pose (process
+time, best of the passes) of the whole path, of decoding alone and of the core alone.
+``--tree DIR`` runs another checkout's code (for a ratio, run both one after the other).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -24,6 +28,9 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--tree", type=Path, default=ROOT, help="the checkout whose code runs")
     parser.add_argument("--passes", type=int, default=3)
+    parser.add_argument("--layout", help="a Moving AI map's name (default: the paper layout)")
+    parser.add_argument("--goals", type=int, default=10)
+    parser.add_argument("--model", default="paper")
     args = parser.parse_args()
     tree = args.tree.resolve()
     sys.path.insert(0, str(tree / "bench"))
@@ -38,13 +45,21 @@ def main() -> None:
     from shared.policy_store import as_stored, policy_key
     from shared.wire import decode_pose
 
-    loaded = load_layout(tree / "examples" / "paper" / "layout.json")
+    tmp = Path(tempfile.mkdtemp(prefix="aislesight-step-"))
+    path = tl.bench_layout(
+        argparse.Namespace(layout=args.layout, goals=args.goals, model=args.model), tmp
+    )
+    loaded = load_layout(path)
     key = policy_key(loaded.layout, loaded.model)
     tables = as_stored(build_policy_fast(loaded.layout, loaded.model), key, loaded.model)
     model = IntentModel(loaded.layout, tables, loaded.hmm, loaded.tracking)
     rows = tl.paper_rows()
     per, n_workers = int((len(rows) - 1) * 10), 100
-    walks = [tl.walk(rows, 10.0, per, 1000 + i) for i in range(n_workers)]
+
+    def route(i: int) -> list[tuple[float, float, float]]:
+        return rows if args.layout is None else tl.floor_rows(path, len(rows), 1000 + i)
+
+    walks = [tl.walk(route(i), 10.0, per, 1000 + i) for i in range(n_workers)]
     keys = [f"aislesight/workers/b{i}/pose" for i in range(n_workers)]
     flat = [(keys[i], walks[i][t]) for t in range(per) for i in range(n_workers)]
     poses = [decode_pose(p) for _, p in flat]
@@ -85,7 +100,12 @@ def main() -> None:
     import services.tracker.service as where
 
     assert Path(where.__file__).resolve().is_relative_to(tree), where.__file__
-    print(f"tree: {tree}; {len(flat)} poses")
+    where = (
+        "paper layout"
+        if args.layout is None
+        else f"{args.layout}, {args.goals} goals, {args.model}"
+    )
+    print(f"tree: {tree}; {where}; {len(flat)} poses")
     for name, us in best.items():
         print(f"  {name}: {us:.1f} us/pose (CPU)")
 

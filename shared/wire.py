@@ -396,9 +396,13 @@ def encode_estimate(
     """
     est, track = step.estimate, step.track
     m, belief, motion = est.motion, track.belief, track.motion
-    goals, names = model.layout.goal_ids, model.state_names
+    names = model.state_names
+    goals = names[:-2]  # the layout's goal ids (the names end with unknown, irrational)
     cell, nxt, mc = m.cell, m.next_cell, motion.cell
     last = motion.last_t_s
+    delta = np.asarray(belief.delta, dtype=np.float64).tolist()
+    # the step's probabilities are the belief after it (the same array, written once)
+    shown = delta if est.probabilities is belief.delta else est.probabilities.tolist()
     return to_json(
         {
             "schema_version": SCHEMA_VERSION,
@@ -415,11 +419,11 @@ def encode_estimate(
             "action": m.action.wire_name,
             "observation": dict(zip(goals, est.observation.tolist(), strict=True)),
             "consistent": dict(zip(goals, est.consistent.tolist(), strict=True)),
-            "probabilities": dict(zip(names, est.probabilities.tolist(), strict=True)),
+            "probabilities": dict(zip(names, shown, strict=True)),
             "most_likely": est.most_likely,
             "phi": float(est.phi),
             "track": {
-                "delta": np.asarray(belief.delta, dtype=np.float64).tolist(),
+                "delta": delta,
                 "recent": [np.asarray(o, dtype=np.float64).tolist() for o in belief.recent],
                 "step": belief.step,
                 "motion": {

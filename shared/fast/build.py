@@ -102,10 +102,22 @@ def orientations(count: npt.NDArray[np.int64], ssin: FloatArray, scos: FloatArra
     return np.stack(rows) if rows else np.zeros((0, count.shape[1]))
 
 
+def orientation_tables(
+    layout: Layout,
+    params: ModelParams,
+    todo: npt.NDArray[np.bool_] | None = None,
+    progress: Progress | None = None,
+) -> tuple[FloatArray, npt.NDArray[np.int16]]:
+    """``(theta, box)``: the ``(G, S)`` average orientations of :func:`path_summaries` (eq. 2)
+    and its ``(G, C, 4)`` region boxes; the summaries themselves (three ``(G, S)`` arrays) are
+    freed before this returns, so they are not held through value iteration."""
+    count, ssin, scos, box = path_summaries(layout, params, todo, progress)
+    return orientations(count, ssin, scos), box
+
+
 def goal_orientations(layout: Layout, params: ModelParams) -> FloatArray:
     """``(G, S)`` average orientation of the visible path (eq. 2), compiled."""
-    count, ssin, scos, _ = path_summaries(layout, params)
-    return orientations(count, ssin, scos)
+    return orientation_tables(layout, params)[0]
 
 
 def value_iteration(
@@ -146,7 +158,6 @@ def build_policy_fast(
     layout: Layout, params: ModelParams, progress: Progress | None = None
 ) -> PolicyTables:
     """The policy tables of ``layout``, with the compiled kernels for paths and sweeps."""
-    count, ssin, scos, box = path_summaries(layout, params, progress=progress)
-    theta = orientations(count, ssin, scos)
+    theta, box = orientation_tables(layout, params, progress=progress)
     tables = build_policy(layout, params, progress, theta_goal=theta, solver=value_iteration)
     return replace(tables, region_box=box)

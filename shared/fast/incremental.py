@@ -29,7 +29,7 @@ from shared.core.mdp import Progress
 from shared.core.params import ModelParams
 from shared.core.planning import distance_fields
 from shared.core.policy import PolicyTables, build_policy
-from shared.fast.build import build_policy_fast, orientations, path_summaries, value_iteration
+from shared.fast.build import build_policy_fast, orientation_tables, value_iteration
 
 BLOCKED = -2
 
@@ -171,8 +171,7 @@ def rebuild(
     if old_tables.region_box is None or old.free.shape != new.free.shape:
         return build_policy_fast(new, params, progress)
     todo, reuse = plan_reuse(old, old_tables, new, params.connectivity)
-    count, ssin, scos, box = path_summaries(new, params, todo)
-    theta = orientations(count, ssin, scos)
+    theta, box = orientation_tables(new, params, todo)
     for gn, go, nc, oc in reuse:
         theta[gn, _states(nc)] = old_tables.theta_goal[go, _states(oc)]
         box[gn, nc] = old_tables.region_box[go, oc]

@@ -39,7 +39,7 @@ from shared.core.mdp import unreachable_states as unreachable_mask
 from shared.core.params import ModelParams
 from shared.core.policy import PolicyTables, goal_cell_array
 from shared.fast import kernels
-from shared.fast.build import orientations, path_summaries
+from shared.fast.build import orientation_tables
 from shared.fast.sweep import Sweeps
 
 FloatArray = npt.NDArray[np.float64]
@@ -113,8 +113,7 @@ def build_shard(layout: Layout, params: ModelParams, first: int, stop: int) -> G
     if not 0 <= first < stop <= len(layout.goals):
         raise ValueError(f"shard [{first}, {stop}) is outside the {len(layout.goals)} goals")
     sub = replace(layout, goals=layout.goals[first:stop])
-    count, ssin, scos, box = path_summaries(sub, params)
-    theta = orientations(count, ssin, scos)
+    theta, box = orientation_tables(sub, params)
     r, held, v = _start(sub, params, theta)
     run = _sweeps(sub, params).start(r, v, held)
     total = np.inf

@@ -26,7 +26,12 @@ from tests.helpers import small_layouts
 def test_path_summaries_equal_core_bit_for_bit(
     lay: Layout, fov: float, rng: float | None, conn: int
 ) -> None:
-    params = ModelParams(fov_deg=fov, vision_range_m=rng, connectivity=conn)
+    _assert_summaries_equal_core(
+        lay, ModelParams(fov_deg=fov, vision_range_m=rng, connectivity=conn)
+    )
+
+
+def _assert_summaries_equal_core(lay: Layout, params: ModelParams) -> None:
     count, ssin, scos, _ = path_summaries(lay, params)
     states = np.arange(lay.n_states)
     for g in range(len(lay.goals)):
@@ -128,11 +133,6 @@ def test_path_summaries_equal_core_on_a_block_warehouse(
     rng = np.random.default_rng(7)
     free |= rng.random(free.shape) < holes  # gaps in the racks (goals' cells stay free)
     lay = replace(lay, free=free)
-    params = ModelParams(fov_deg=fov, vision_range_m=reach, connectivity=conn)
-    count, ssin, scos, _ = path_summaries(lay, params)
-    states = np.arange(lay.n_states)
-    for g in range(len(lay.goals)):
-        core = summarise_paths(lay, params, g, states)
-        assert np.array_equal(count[g], core.count)
-        assert np.array_equal(ssin[g], core.sum_sin)
-        assert np.array_equal(scos[g], core.sum_cos)
+    _assert_summaries_equal_core(
+        lay, ModelParams(fov_deg=fov, vision_range_m=reach, connectivity=conn)
+    )

@@ -28,8 +28,9 @@ leave that layout's poses to it. Rejections of poses on keys with no valid worke
 ``rejected`` (of the namespace). Every counter is published from the start (0 until it
 happens), with the ``pose_to_estimate`` latency histogram (:mod:`services.tracker.stats`).
 
-This module is the wiring only: sessions, declarations, the serving and fetch threads, and
-publishing what the handlers of :class:`services.tracker.service.Tracker` return.
+This module is the wiring only: sessions, declarations, the serving and fetch threads (and
+the one an idle serving loop waits on for the next pose: :class:`services.tracker.channels.Feed`),
+and publishing what the handlers of :class:`services.tracker.service.Tracker` return.
 """
 
 from __future__ import annotations

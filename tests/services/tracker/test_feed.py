@@ -3,30 +3,14 @@ on loopback, and a handler whose deliveries the test controls."""
 
 from __future__ import annotations
 
-import json
 import queue
 import threading
-from collections.abc import Iterator
 
 import pytest
 import zenoh
 
 from services.tracker.channels import Feed
-from tests.integration.support import client, free_port, wait_until
-
-
-@pytest.fixture
-def endpoint() -> Iterator[str]:
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("router"))
-    conf.insert_json5("listen/endpoints", json.dumps([ep]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    router = zenoh.open(conf)
-    try:
-        yield ep
-    finally:
-        router.close()  # type: ignore[no-untyped-call]
+from tests.integration.support import client, wait_until
 
 
 def test_a_put_wakes_a_waiting_loop_and_every_sample_comes_in_order(endpoint: str) -> None:

@@ -6,28 +6,13 @@ from __future__ import annotations
 
 import json
 import queue
-from collections.abc import Iterator
 
 import pytest
 import zenoh
 
 from services.tracker.app import PREFILL_DONE, TrackerService
 from services.tracker.settings import load_settings
-from tests.integration.support import client, free_port
-
-
-@pytest.fixture
-def endpoint() -> Iterator[str]:
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("router"))
-    conf.insert_json5("listen/endpoints", json.dumps([ep]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    router = zenoh.open(conf)
-    try:
-        yield ep
-    finally:
-        router.close()  # type: ignore[no-untyped-call]
+from tests.integration.support import client
 
 
 def test_the_question_returns_before_any_answer_and_the_answer_is_kept(endpoint: str) -> None:

@@ -84,7 +84,9 @@ def measure(tree: Path, name: str, n_goals: int, connectivity: int) -> dict[str,
 def spawn(tree: Path, args: argparse.Namespace) -> dict[str, object]:
     cmd = [sys.executable, __file__, "--measure", str(tree), "--map", args.map]
     cmd += ["--goals", str(args.goals), "--connectivity", str(args.connectivity)]
-    done = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"the parts on {tree} failed:\n{done.stderr.strip()}")
     return dict(json.loads(done.stdout.strip().splitlines()[-1]))
 
 

@@ -161,14 +161,7 @@ def merge_shards(layout: Layout, params: ModelParams, shards: Sequence[GoalShard
             total = run.step()
             it += 1
         v = run.values()
-    q = q_values(
-        sweeps.next_state,
-        slip_matrix(params.slip_eps, params.connectivity),
-        r,
-        v,
-        params.gamma,
-        sweeps.cost,
-    )
+    q = q_values(sweeps.next_state, sweeps.slip, r, v, params.gamma, sweeps.cost)
     for arr in (q, v, theta):
         arr.setflags(write=False)
     return PolicyTables(

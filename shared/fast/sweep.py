@@ -42,6 +42,7 @@ class Sweeps:
         gamma: float,
     ) -> None:
         self.next_state = np.ascontiguousarray(next_state, dtype=np.int64)
+        self.slip = slip
         self.idx, self.weight = slip_columns(slip)
         self.cost = np.ascontiguousarray(action_cost, dtype=np.float64)
         self.gamma = float(gamma)

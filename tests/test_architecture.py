@@ -91,3 +91,22 @@ def test_service_packages_do_not_import_each_others_internals() -> None:
                 )
                 shared = name in SHARED_SERVICE_MODULES
                 assert entry or shared, f"{path.relative_to(ROOT)} imports {name}"
+
+
+def test_signal_handlers_come_from_one_place() -> None:
+    """Only ``services.process.stop_on_signals`` installs signal handlers: a handler that sets
+    an event itself runs on the main thread, which may hold that event's lock inside
+    ``wait()``, and deadlocks there (a process that never stops on SIGTERM)."""
+    for folder in ("services", "shared", "tests", "bench"):
+        for path in py_files(folder):
+            if path == ROOT / "services" / "process.py":
+                continue
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if (
+                    isinstance(node, ast.Call)
+                    and isinstance(node.func, ast.Attribute)
+                    and node.func.attr == "signal"
+                    and isinstance(node.func.value, ast.Name)
+                    and node.func.value.id == "signal"
+                ):
+                    raise AssertionError(f"{path.relative_to(ROOT)}:{node.lineno} sets a handler")

@@ -1,20 +1,21 @@
 """A bare zenoh router in its own process: ``python tests/integration/router_process.py EP``.
 
-Runs until SIGTERM/SIGINT, then closes its session.
+Runs until SIGTERM/SIGINT, then closes its session. Run with the repository on ``PYTHONPATH``
+(``child_env`` does that).
 """
 
 import json
-import signal
 import sys
-import threading
 
 import zenoh
 
+from services.process import stop_on_signals
+
 
 def main() -> int:
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    # not a handler that sets the event itself: it runs on the main thread, which may hold the
+    # event's lock inside ``stop.wait()``, and would deadlock (the process never stops)
+    stop = stop_on_signals()
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("router"))
     conf.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))

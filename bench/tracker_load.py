@@ -4,6 +4,7 @@
                                            [--burst-workers 200] [--trackers 1]
                                            [--layout MAP] [--goals 10] [--model paper]
                                            [--baseline DIR] [--windows SECONDS]
+                                           [--publishers declared|session]
 
 Starts a router (``aislesight router``), the policy cache on the paper layout (or on
 ``--layout``: a layout JSON file, or a Moving AI map by name from
@@ -14,8 +15,11 @@ phases:
 1. **Latency.** W workers publish poses at the given rate each, spread evenly over every period
    as a real fleet's samples are. Every worker walks the paper scenario's trajectory at one cell
    per second (positions interpolated between the recorded poses, 3 cm noise). Prints the
-   pose -> estimate latency (p50, p99) of the estimates that a pose revealed and, over the same
-   router in the same run, the raw zenoh put -> subscriber latency: the ratio is our overhead.
+   pose -> estimate latency (p50, p99) of the estimates that a pose revealed. The baseline,
+   in the same run over the same router: the same pose stream, published the same way, through
+   an **echo** process (a zenoh subscriber read the way the tracker reads its poses, each pose
+   put back at once on another key) to the same subscriber. That is what any Python service
+   on this path costs; the ratio is the tracker's own share.
 2. **Throughput.** B further workers' poses at 10 Hz of walking time, all published as fast as
    the publisher can (congestion control ``block``, so nothing is dropped on the way). Prints
    the poses per second the tracker processes (from its own counters, published every 0.25 s),
@@ -25,6 +29,10 @@ With ``--baseline DIR`` (another checkout of the project) the whole run is made 
 same machine, first with the policy cache and trackers of ``DIR`` (the router and publishers
 are this tree's both times: its policy files are read by its trackers), then with this tree's,
 and the ratios are printed.
+
+``--publishers declared`` (the default) gives each worker a declared publisher in the
+publishing session, as a fleet gateway that keeps one per worker would; ``--publishers session``
+puts through the session with a key expression per worker instead (both phases, the echo's too).
 
 On the paper layout every worker walks the paper scenario (the same few states); on another
 layout each worker walks its own seeded random route over the whole floor (one cell per second,
@@ -50,6 +58,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import zenoh
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,6 +155,10 @@ class Stack:
             for i in range(trackers)
         ]
 
+    def tracker_pids(self) -> list[int]:
+        """The trackers' process ids."""
+        return [p.pid for p in self.procs[2:]]
+
     def tracker_cmd(self, i: int, profile: str | None = None) -> list[str]:
         """Tracker ``bench-t{i}``, under cProfile when ``profile`` names the stats file."""
         runner = ["-m", "cProfile", "-o", profile] if profile else []
@@ -237,24 +250,92 @@ class Watch:
             s.undeclare()
 
 
-def raw_latency(session: zenoh.Session, n: int = 2000) -> list[float]:
-    """put -> subscriber delivery latency on a scratch key, seconds."""
-    got: list[float] = []
-    done = threading.Event()
+FloatArray = npt.NDArray[np.float64]
+ECHO_IN = "bench/echo/in"
+ECHO_OUT = "bench/echo/out"
+"""Key prefixes of the echo baseline: poses in, the same bytes out (``/<worker>`` each)."""
 
-    def on_sample(sample: zenoh.Sample) -> None:
-        got.append(time.perf_counter() - float(bytes(sample.payload).decode()))
-        if len(got) >= n:
-            done.set()
 
-    sub = session.declare_subscriber("bench/raw/echo", on_sample)
-    time.sleep(0.5)
-    for _ in range(n):
-        session.put("bench/raw/echo", repr(time.perf_counter()).encode())
-        time.sleep(0.0005)
-    done.wait(10)
-    sub.undeclare()
-    return got
+def run_echo(endpoint: str) -> None:
+    """The echo process: every pose on ``ECHO_IN/*`` read as the tracker reads its poses (a
+    ``FifoChannel`` drained through :class:`~services.tracker.channels.Feed`, the loop
+    waiting on it when idle), put back at once on ``ECHO_OUT/<worker>``; until stdin closes."""
+    from services.tracker.channels import Feed
+
+    session = open_session([endpoint], threading.Event())
+    assert session is not None
+    stop = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+    try:
+        sub = session.declare_subscriber(ECHO_IN + "/*", zenoh.handlers.FifoChannel(10_000))
+        feed = Feed(sub.handler, 10_000)
+        feed.start()
+        print("ready", flush=True)
+        put, out = session.put, {}
+        while not stop.is_set():
+            sample = feed.try_recv()
+            if sample is None:
+                feed.wait(0.004)
+                continue
+            key = str(sample.key_expr)
+            ke = out.get(key)
+            if ke is None:
+                ke = out[key] = zenoh.KeyExpr(ECHO_OUT + "/" + key.rsplit("/", 1)[1])
+            put(ke, sample.payload.to_bytes())
+        sub.undeclare()  # type: ignore[no-untyped-call]
+        feed.close()
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+
+
+class EchoWatch:
+    """Arrivals of the echo baseline's output (parsed after the run)."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.arrivals: list[tuple[float, str, bytes]] = []
+        self.sub = session.declare_subscriber(ECHO_OUT + "/*", self.on_sample)
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        self.arrivals.append((time.perf_counter(), str(sample.key_expr), sample.payload.to_bytes()))
+
+    def latencies_s(self, sent: dict[tuple[str, float], float]) -> list[tuple[float, float]]:
+        out = []
+        for arrived, key, payload in list(self.arrivals):
+            t0 = sent.get((key.rsplit("/", 1)[1], json.loads(payload)["t_s"]))
+            if t0 is not None:
+                out.append((t0, arrived - t0))
+        return out
+
+    def close(self) -> None:
+        self.sub.undeclare()  # type: ignore[no-untyped-call]
+
+
+def echo_phase(
+    session: zenoh.Session, endpoint: str, args: argparse.Namespace
+) -> tuple[FloatArray, float]:
+    """The latency phase's pose stream through the echo process: the latencies (ms) and the
+    echo's CPU per pose (microseconds)."""
+    proc = subprocess.Popen(
+        [sys.executable, __file__, "--echo", "--endpoint", endpoint],
+        cwd=ROOT,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    watch = EchoWatch(session)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        time.sleep(0.5)
+        cpu0 = cpu_seconds([proc.pid])
+        lat = latency_phase(watch, endpoint, args, ECHO_IN)
+        lat["cpu_us"] = (cpu_seconds([proc.pid]) - cpu0) / max(len(watch.arrivals), 1) * 1e6
+    finally:
+        watch.close()
+        assert proc.stdin is not None
+        proc.stdin.close()
+        proc.wait(timeout=30)
+    ms: FloatArray = lat["lat"]
+    return ms, float(lat["cpu_us"])
 
 
 def warm_up(session: zenoh.Session, watch: Watch, args: argparse.Namespace) -> None:
@@ -272,11 +353,15 @@ def warm_up(session: zenoh.Session, watch: Watch, args: argparse.Namespace) -> N
         raise SystemExit("no estimate within 120 s: is the stack running?")
 
 
-def latency_phase(watch: Watch, endpoint: str, args: argparse.Namespace) -> dict[str, Any]:
-    """Publish from a separate process (so that this one only receives), then match."""
+def latency_phase(
+    watch: Watch | EchoWatch, endpoint: str, args: argparse.Namespace, prefix: str = ""
+) -> dict[str, Any]:
+    """Publish from a separate process (so that this one only receives), then match. The
+    poses go to the workers' pose keys, or to ``prefix/<worker>`` when given."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "sent.json"
         cmd = [sys.executable, __file__, "--publish", str(out), "--endpoint", endpoint]
+        cmd += ["--publishers", args.publishers, "--key-prefix", prefix]
         cmd += ["--workers", str(args.workers), "--rate-hz", str(args.rate_hz)]
         cmd += ["--seconds", str(args.seconds), *layout_flag(args)]
         subprocess.run(cmd, cwd=ROOT, check=True)
@@ -314,6 +399,25 @@ def print_windows(lat: dict[str, Any], window_s: float) -> None:
     print(f"  windows whose own p99 is above the phase's ({p99_all:.2f} ms): {bad} of {len(rows)}")
 
 
+class SessionPut:
+    """A worker's puts through the session (no declared publisher): ``put`` and ``undeclare``
+    as a ``zenoh.Publisher`` has them."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self._put, self._key = session.put, zenoh.KeyExpr(key)
+
+    def put(self, payload: bytes) -> None:
+        self._put(self._key, payload)
+
+    def undeclare(self) -> None:
+        pass
+
+
+def publisher(session: zenoh.Session, key: str, mode: str) -> Any:
+    """One worker's publisher: declared (``declared``) or :class:`SessionPut` (``session``)."""
+    return session.declare_publisher(key) if mode == "declared" else SessionPut(session, key)
+
+
 def publish_paced(endpoint: str, args: argparse.Namespace, out: Path) -> None:
     """The publisher process of the latency phase: W workers at the rate, spread evenly over
     each period; writes ``(worker, t_s, perf_counter at put)`` of every pose to ``out``
@@ -325,7 +429,9 @@ def publish_paced(endpoint: str, args: argparse.Namespace, out: Path) -> None:
         walks = {
             f"w{i}": walk(worker_rows(args, i), args.rate_hz, ticks, i) for i in range(args.workers)
         }
-        pubs = {w: session.declare_publisher(KEYS.worker_pose(w)) for w in walks}
+        prefix = args.key_prefix
+        keys = {w: f"{prefix}/{w}" if prefix else KEYS.worker_pose(w) for w in walks}
+        pubs = {w: publisher(session, keys[w], args.publishers) for w in walks}
         period = 1.0 / args.rate_hz
         sent: list[tuple[str, float, float]] = []
         time.sleep(0.5)
@@ -437,13 +543,25 @@ def main() -> None:
         metavar="SECONDS",
         help="also print the latency phase split into windows of SECONDS (where the tail is)",
     )
+    parser.add_argument(
+        "--publishers",
+        choices=("declared", "session"),
+        default="declared",
+        help="the pose publishers: one declared publisher per worker, or puts through the "
+        "session (default declared)",
+    )
     parser.add_argument("--layout-file", help=argparse.SUPPRESS)  # internal: the layout used
+    parser.add_argument("--key-prefix", default="", help=argparse.SUPPRESS)  # internal
+    parser.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)  # internal
     parser.add_argument("--publish", type=Path, help=argparse.SUPPRESS)  # internal: publisher
     parser.add_argument("--publish-burst", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.publish is not None:
         publish_paced(args.endpoint, args, args.publish)
+        return
+    if args.echo:
+        run_echo(args.endpoint)
         return
     if args.publish_burst is not None:
         publish_burst(args.endpoint, args, args.publish_burst)
@@ -460,6 +578,9 @@ def main() -> None:
         print(f"  burst throughput: {ours['rate'] / base['rate']:.2f}x")
         for q in ("p50", "p99"):
             print(f"  pose -> estimate {q}: {ours[q] / base[q]:.2f}x (lower is better)")
+        for q in ("cpu_latency_us", "cpu_burst_us"):
+            ratio = ours[q] / base[q]
+            print(f"  trackers' CPU per pose, {q[4:-3]} phase: {ratio:.2f}x (lower is better)")
 
 
 def layout_flag(args: argparse.Namespace) -> list[str]:
@@ -500,14 +621,29 @@ def run_stack(
         session = open_session([stack.endpoint], threading.Event())
         assert session is not None
         try:
-            return report(session, stack.endpoint, args)
+            return report(session, stack.endpoint, args, stack.tracker_pids())
         finally:
             session.close()  # type: ignore[no-untyped-call]
     finally:
         stack.stop()
 
 
-def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> dict[str, float]:
+def cpu_seconds(pids: list[int]) -> float:
+    """User plus system CPU seconds the processes have used so far (``/proc``; NaN without)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return float("nan")
+        total += (int(fields[11]) + int(fields[12])) / tick
+    return total
+
+
+def report(
+    session: zenoh.Session, endpoint: str, args: argparse.Namespace, pids: list[int]
+) -> dict[str, float]:
     watch = Watch(session)
     warm_up(session, watch, args)
     # this process only records arrivals: keep the cyclic collector's passes over what it has
@@ -515,16 +651,25 @@ def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> d
     gc.freeze()
     gc.disable()
     try:
+        cpu0, handled0 = cpu_seconds(pids), watch.received()
         lat = latency_phase(watch, endpoint, args)
+        cpu1, handled1 = cpu_seconds(pids), watch.received()
         thr = throughput_phase(watch, endpoint, args)
+        cpu2, handled2 = cpu_seconds(pids), watch.received()
     finally:
         gc.enable()
+    # the trackers' own CPU per pose handled (steady where wall-clock figures are not)
+    lat["cpu_us"] = (cpu1 - cpu0) / max(handled1 - handled0, 1) * 1e6
+    thr["cpu_us"] = (cpu2 - cpu1) / max(handled2 - handled1, 1) * 1e6
     watch.close()
-    raw_ms = np.array(raw_latency(session)) * 1000
+    echo_ms, echo_cpu_us = echo_phase(session, endpoint, args)
     where = "paper layout" if args.layout is None else args.layout
     if args.layout is not None and not args.layout.endswith(".json"):
         where += f", {args.goals} goals, model {args.model}"
-    print(f"trackers: {args.trackers}; {where}; load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"trackers: {args.trackers}; {where}; publishers {args.publishers}; "
+        f"load average {os.getloadavg()[0]:.1f}"
+    )
     print(
         f"latency phase: {args.workers} workers at {args.rate_hz} Hz for {args.seconds:.0f} s, "
         f"{lat['sent']} poses in {lat['elapsed']:.2f} s "
@@ -537,12 +682,16 @@ def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> d
             f"  pose -> estimate latency: p50 {p50:.2f} ms, p99 {p99:.2f} ms "
             f"({lat['lat'].size} samples)"
         )
+    print(f"  trackers' CPU per pose handled: {lat['cpu_us']:.1f} us")
     if args.windows > 0:
         print_windows(lat, args.windows)
-    if raw_ms.size:
-        r50, r99 = np.percentile(raw_ms, 50), np.percentile(raw_ms, 99)
-        print(f"  raw zenoh put -> subscriber: p50 {r50:.3f} ms, p99 {r99:.3f} ms")
-        print(f"  overhead ratio: p50 {p50 / r50:.1f}x, p99 {p99 / r99:.1f}x")
+    if echo_ms.size:
+        e50, e99 = np.percentile(echo_ms, 50), np.percentile(echo_ms, 99)
+        print(
+            f"  the same poses through the echo process: p50 {e50:.3f} ms, p99 {e99:.3f} ms "
+            f"({echo_ms.size} samples); its CPU per pose {echo_cpu_us:.1f} us"
+        )
+        print(f"  tracker / echo: p50 {p50 / e50:.1f}x, p99 {p99 / e99:.1f}x")
     print(
         f"throughput phase: {args.burst_workers} workers' poses at 10 Hz of walking, "
         f"{thr['sent']} poses published at {thr['sent_rate']:.0f} poses/s"
@@ -551,9 +700,16 @@ def report(session: zenoh.Session, endpoint: str, args: argparse.Namespace) -> d
         f"  processed by the tracker(s): {thr['received']} ({thr['sent'] - thr['received']} "
         f"missing), {thr['rate']:.0f} poses/s; floor 35,000: {thr['rate'] / 35000:.2f}x"
     )
+    print(f"  trackers' CPU per pose handled: {thr['cpu_us']:.1f} us")
     if args.workers == 1000 and args.rate_hz == 2.0:
         print(f"  p99 at 1,000 workers x 2 Hz against the 2 ms floor: {p99 / 2.0:.2f}x")
-    return {"rate": thr["rate"], "p50": p50, "p99": p99}
+    return {
+        "rate": thr["rate"],
+        "p50": p50,
+        "p99": p99,
+        "cpu_latency_us": lat["cpu_us"],
+        "cpu_burst_us": thr["cpu_us"],
+    }
 
 
 if __name__ == "__main__":

@@ -214,7 +214,11 @@ def _summarise_source(
         # to any sum, so the programme and the paths stop there.
         last = 0
         for i in range(n - 1, 0, -1):
-            if _view_mask(rows, cols, cells, fov, p, queue[i], memo) != 0:
+            u = queue[i]
+            m = memo[u]  # the memo's test first: most of these cells were seen already
+            if m < 0:
+                m = _view_mask(rows, cols, cells, fov, p, u, memo)
+            if m != 0:
                 last = i
                 break
         # Likewise per heading: until a successor visible with heading k has been met, every
@@ -232,7 +236,10 @@ def _summarise_source(
                         succ_mask[n_succ] = 0
                     else:
                         succ_pos[n_succ] = pos[v]
-                        succ_mask[n_succ] = _view_mask(rows, cols, cells, fov, p, v, memo)
+                        m = memo[v]
+                        if m < 0:
+                            m = _view_mask(rows, cols, cells, fov, p, v, memo)
+                        succ_mask[n_succ] = m
                     seen_k |= succ_mask[n_succ]
                     n_succ += 1
             for k in range(8):
@@ -263,7 +270,7 @@ def _summarise_source(
             seen = 0
             for i in range(m - 1, -1, -1):
                 v = chain[i]
-                if (_view_mask(rows, cols, cells, fov, p, v, memo) >> k) & 1:
+                if (memo[v] >> k) & 1:  # every cell of the chain was looked up above
                     dx = float(cells[v, 0] - cells[p, 0])
                     dy = float(cells[v, 1] - cells[p, 1])
                     r = math.hypot(dx, dy)

@@ -144,10 +144,28 @@ def _view_mask(rows, cols, cells, fov, p, v, memo):
 
 
 @njit(cache=True, nogil=True)
-def _region(p, g, dist, nbr, step, queue, stamp):
+def successor_moves(dist, nbr, step):
+    """``(G, C)`` uint8: bit ``a`` set when move ``a`` from the cell is one move closer to the
+    goal (:func:`_closer`): the edges of every goal's shortest-path DAG, the same for every
+    source."""
+    n_goals, n_cells = dist.shape
+    out = np.zeros((n_goals, n_cells), np.uint8)
+    for g in range(n_goals):
+        for u in range(n_cells):
+            bits = 0
+            for a in range(nbr.shape[1]):
+                v = nbr[u, a]
+                if v >= 0 and _closer(dist[g, u], step[a], dist[g, v]):
+                    bits |= 1 << a
+            out[g, u] = bits
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _region(p, g, succ, nbr, queue, stamp):
     """Cells on some shortest path from ``p`` to goal ``g``, in breadth-first order (every
     shortest path to a cell has the same number of moves, so the reverse order is a
-    topological order of the shortest-path DAG)."""
+    topological order of the shortest-path DAG); ``succ`` is :func:`successor_moves`."""
     n = 1
     queue[0] = p
     stamp[p] = g
@@ -155,12 +173,14 @@ def _region(p, g, dist, nbr, step, queue, stamp):
     while head < n:
         u = queue[head]
         head += 1
+        bits = succ[g, u]
         for a in range(nbr.shape[1]):
-            v = nbr[u, a]
-            if v >= 0 and _closer(dist[g, u], step[a], dist[g, v]) and stamp[v] != g:
-                stamp[v] = g
-                queue[n] = v
-                n += 1
+            if (bits >> a) & 1:
+                v = nbr[u, a]
+                if stamp[v] != g:
+                    stamp[v] = g
+                    queue[n] = v
+                    n += 1
     return n
 
 
@@ -171,7 +191,7 @@ def _summarise_source(
     cols,
     cells,
     nbr,
-    step,
+    succ,
     dist,
     fov,
     count,
@@ -196,7 +216,7 @@ def _summarise_source(
     for g in range(dist.shape[0]):
         if not todo[g, p] or dist[g, p] <= 0.0:
             continue
-        n = _region(p, g, dist, nbr, step, queue, stamp)
+        n = _region(p, g, succ, nbr, queue, stamp)
         x_lo, x_hi, y_lo, y_hi = cells[p, 0], cells[p, 0], cells[p, 1], cells[p, 1]
         for i in range(n):
             u = queue[i]
@@ -227,9 +247,10 @@ def _summarise_source(
         for i in range(last, -1, -1):
             u = queue[i]
             n_succ = 0
+            bits = succ[g, u]
             for a in range(n_moves):
-                v = nbr[u, a]
-                if v >= 0 and _closer(dist[g, u], step[a], dist[g, v]):
+                if (bits >> a) & 1:
+                    v = nbr[u, a]
                     succ_a[n_succ] = a
                     if pos[v] > last:
                         succ_pos[n_succ] = -1
@@ -302,6 +323,7 @@ def summarise_all(
     """
     n_cells = cells.shape[0]
     n_src = sources.shape[0]
+    succ = successor_moves(dist, nbr, step)
     for c in prange(chunks):
         lo = c * n_src // chunks
         hi = (c + 1) * n_src // chunks
@@ -319,7 +341,7 @@ def summarise_all(
                 cols,
                 cells,
                 nbr,
-                step,
+                succ,
                 dist,
                 fov,
                 count,

@@ -162,13 +162,19 @@ def successor_moves(dist, nbr, step):
 
 
 @njit(cache=True, nogil=True)
-def _region(p, g, succ, nbr, queue, stamp):
+def _region(p, g, succ, nbr, cells, queue, stamp, pos):
     """Cells on some shortest path from ``p`` to goal ``g``, in breadth-first order (every
     shortest path to a cell has the same number of moves, so the reverse order is a
-    topological order of the shortest-path DAG); ``succ`` is :func:`successor_moves`."""
+    topological order of the shortest-path DAG); ``succ`` is :func:`successor_moves`.
+
+    Returns ``(n, x_lo, x_hi, y_lo, y_hi)``: the cells are ``queue[:n]`` (``pos`` gives each
+    one's index there), within that bounding box."""
     n = 1
     queue[0] = p
     stamp[p] = g
+    pos[p] = 0
+    x_lo = x_hi = cells[p, 0]
+    y_lo = y_hi = cells[p, 1]
     head = 0
     while head < n:
         u = queue[head]
@@ -180,8 +186,14 @@ def _region(p, g, succ, nbr, queue, stamp):
                 if stamp[v] != g:
                     stamp[v] = g
                     queue[n] = v
+                    pos[v] = n
                     n += 1
-    return n
+                    x, y = cells[v, 0], cells[v, 1]
+                    x_lo = min(x_lo, x)
+                    x_hi = max(x_hi, x)
+                    y_lo = min(y_lo, y)
+                    y_hi = max(y_hi, y)
+    return n, x_lo, x_hi, y_lo, y_hi
 
 
 @njit(cache=True, nogil=True)
@@ -216,15 +228,7 @@ def _summarise_source(
     for g in range(dist.shape[0]):
         if not todo[g, p] or dist[g, p] <= 0.0:
             continue
-        n = _region(p, g, succ, nbr, queue, stamp)
-        x_lo, x_hi, y_lo, y_hi = cells[p, 0], cells[p, 0], cells[p, 1], cells[p, 1]
-        for i in range(n):
-            u = queue[i]
-            pos[u] = i
-            x_lo = min(x_lo, cells[u, 0])
-            x_hi = max(x_hi, cells[u, 0])
-            y_lo = min(y_lo, cells[u, 1])
-            y_hi = max(y_hi, cells[u, 1])
+        n, x_lo, x_hi, y_lo, y_hi = _region(p, g, succ, nbr, cells, queue, stamp, pos)
         box[g, p, 0] = x_lo
         box[g, p, 1] = x_hi
         box[g, p, 2] = y_lo

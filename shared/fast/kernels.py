@@ -402,25 +402,28 @@ def bellman_sweep(
         acc = np.zeros(n_goals)
         top = np.empty(n_goals)
         q = np.empty(n_goals)
+        # element indexing throughout (no row views: each view costs a reference count)
         for s in range(c * SWEEP_CHUNK, min(n_states, (c + 1) * SWEEP_CHUNK)):
-            top[:] = -np.inf
+            for g in range(n_goals):
+                top[g] = -np.inf
             for a in range(n_act):
-                q[:] = -action_cost[a]
+                ca = -action_cost[a]
+                for g in range(n_goals):
+                    q[g] = ca
                 for j in range(3):
                     p = slip_p[a, j]
                     if p != 0.0:
-                        row = w[next_state[s, slip_idx[a, j]]]
+                        ns = next_state[s, slip_idx[a, j]]
                         for g in range(n_goals):
-                            q[g] += p * row[g]
+                            q[g] += p * w[ns, g]
                 for g in range(n_goals):
                     top[g] = max(top[g], q[g])  # the first of equal gains, as the core's
-            held_s, v_s, out_s = held[s], v[s], v_out[s]
             for g in range(n_goals):
-                if held_s[g]:
-                    out_s[g] = v_s[g]
+                if held[s, g]:
+                    v_out[s, g] = v[s, g]
                 else:
-                    out_s[g] = top[g]
-                    acc[g] += abs(top[g] - v_s[g])
+                    v_out[s, g] = top[g]
+                    acc[g] += abs(top[g] - v[s, g])
         for g in range(n_goals):
             partial[c, g] = acc[g]
     for g in range(n_goals):

@@ -67,6 +67,7 @@ def path_summaries(
         move_lengths(conn),
     )
     dist = np.ascontiguousarray(distance_fields(layout, conn), dtype=np.float64)
+    succ = kernels.successor_moves(dist, nbr, step)  # once, whatever the batches
     todo_c = np.ascontiguousarray(mask)
     fov = kernels.view_masks(layout.height, layout.width, params.fov_rad / 2.0, reach2)
     for i, part in enumerate(batches):
@@ -76,7 +77,7 @@ def path_summaries(
             cols,
             layout.cells,
             nbr,
-            step,
+            succ,
             dist,
             part,
             fov,

@@ -312,22 +312,21 @@ def _summarise_source(
 
 @njit(cache=True, parallel=True)
 def summarise_all(
-    rows, cols, cells, nbr, step, dist, sources, fov, count, ssin, scos, box, todo, chunks
+    rows, cols, cells, nbr, succ, dist, sources, fov, count, ssin, scos, box, todo, chunks
 ):
     """Fill ``count``/``ssin``/``scos`` ``(G, S)`` for the states of the ``sources`` cells and
     the goals where ``todo[g, cell]``; ``box[g, cell]`` receives the bounding box
     ``(x_lo, x_hi, y_lo, y_hi)`` of the source and its shortest-path region.
 
     ``rows, cols`` are :func:`blocked_prefixes` of the grid, ``fov`` its :func:`view_masks`,
-    ``nbr`` ``(C, M)`` the move table (4 or 8 moves), ``step`` ``(M,)`` the moves' lengths
-    and ``dist`` ``(G, C)`` float the distance fields of ``shared.core.planning``.
+    ``nbr`` ``(C, M)`` the move table (4 or 8 moves), ``dist`` ``(G, C)`` float the distance
+    fields of ``shared.core.planning`` and ``succ`` their :func:`successor_moves`.
 
     Sources are split into ``chunks`` contiguous runs processed in parallel, each with its own
     scratch buffers.
     """
     n_cells = cells.shape[0]
     n_src = sources.shape[0]
-    succ = successor_moves(dist, nbr, step)
     for c in prange(chunks):
         lo = c * n_src // chunks
         hi = (c + 1) * n_src // chunks

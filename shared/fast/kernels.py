@@ -284,6 +284,11 @@ def _summarise_source(
                 best[i, k] = 0 if pick < 0 else top
                 choice[i, k] = pick
         for k in range(8):
+            if best[0, k] == 0:  # nothing visible on the chosen path: the sums stay 0
+                count[g, 8 * p + k] = 0
+                ssin[g, 8 * p + k] = 0.0
+                scos[g, 8 * p + k] = 0.0
+                continue
             m = 0
             u = p
             while pos[u] <= last and choice[pos[u], k] >= 0:

@@ -372,16 +372,25 @@ SWEEP_CHUNK = 2048
 in the same order whatever the number of threads or of goals swept together)."""
 
 
+SWEEP_BLOCK = 128
+"""States whose successor values :func:`bellman_sweep` gathers into one contiguous block (so
+that every backup is a long loop over ``block states x goals``, which the compiler vectorises;
+a block's gathered rows stay in the core's cache)."""
+
+
 @njit(cache=True, parallel=True)
 def bellman_sweep(
-    r, v, held, next_state, slip_idx, slip_p, action_cost, gamma, v_out, w, partial, per_goal
+    r, v, held, next_state, slip_idx, slip_p, action_cost, gamma, v_out, partial, per_goal
 ):
     """One synchronous Bellman backup for all hypotheses, values held state-major.
 
     Each ``(state, goal)`` value is computed with the operations, in the order, of
-    ``shared.core.mdp.bellman_sweep`` (``q = -c_a``, then ``q += p * w`` for each non-zero
-    slip weight in column order, the first maximum), so the values are the same bit for bit;
-    one pass over the successor table serves every goal.
+    ``shared.core.mdp.bellman_sweep`` (``w = r + gamma v`` of the successor, ``q = -c_a``,
+    then ``q += p * w`` for each non-zero slip weight in column order, the first maximum), so
+    the values are the same bit for bit. The successors' ``w`` of a block of
+    :data:`SWEEP_BLOCK` states are gathered once per realised-action column into a contiguous
+    ``(columns, block x goals)`` buffer; each action's backup is then a run of whole-buffer
+    multiply-adds over it, one pass over the successor table serving every goal.
 
     Args:
         r, v: ``(S, G)`` entry rewards and current values.
@@ -390,44 +399,60 @@ def bellman_sweep(
         slip_idx, slip_p: ``(A, 3)`` the non-zero columns of each slip row and their weights
             (padded with weight 0).
         action_cost: ``(A,)`` extra cost of each intended action.
-        v_out: ``(S, G)`` receives the new values; ``w`` ``(S, G)`` is scratch.
+        v_out: ``(S, G)`` receives the new values.
         partial: ``(ceil(S / SWEEP_CHUNK), G)`` scratch.
         per_goal: ``(G,)`` receives each hypothesis' ``sum |v_out - v|``, added chunk by chunk
             of :data:`SWEEP_CHUNK` states in state order.
     """
     n_states, n_goals = r.shape
     n_act = slip_idx.shape[0]
+    n_cols = next_state.shape[1]
     n_chunks = partial.shape[0]
-    for c in prange(n_chunks):
-        for s in range(c * SWEEP_CHUNK, min(n_states, (c + 1) * SWEEP_CHUNK)):
-            for g in range(n_goals):
-                w[s, g] = r[s, g] + gamma * v[s, g]
+    width = SWEEP_BLOCK * n_goals
     for c in prange(n_chunks):
         acc = np.zeros(n_goals)
-        top = np.empty(n_goals)
-        q = np.empty(n_goals)
-        # element indexing throughout (no row views: each view costs a reference count)
-        for s in range(c * SWEEP_CHUNK, min(n_states, (c + 1) * SWEEP_CHUNK)):
-            for g in range(n_goals):
-                top[g] = -np.inf
+        gathered = np.empty((n_cols, width))
+        q = np.empty(width)
+        top = np.empty(width)
+        lo, hi = c * SWEEP_CHUNK, min(n_states, (c + 1) * SWEEP_CHUNK)
+        for s0 in range(lo, hi, SWEEP_BLOCK):
+            n = min(SWEEP_BLOCK, hi - s0)
+            m = n * n_goals
+            for k in range(n_cols):
+                for i in range(n):
+                    ns = next_state[s0 + i, k]
+                    for g in range(n_goals):
+                        gathered[k, i * n_goals + g] = r[ns, g] + gamma * v[ns, g]
+            for i in range(m):
+                top[i] = -np.inf
             for a in range(n_act):
                 ca = -action_cost[a]
-                for g in range(n_goals):
-                    q[g] = ca
+                fresh = True
                 for j in range(3):
                     p = slip_p[a, j]
                     if p != 0.0:
-                        ns = next_state[s, slip_idx[a, j]]
-                        for g in range(n_goals):
-                            q[g] += p * w[ns, g]
+                        col = slip_idx[a, j]
+                        if fresh:  # q = -c_a, then q += p * w: the same two operations
+                            for i in range(m):
+                                q[i] = ca + p * gathered[col, i]
+                            fresh = False
+                        else:
+                            for i in range(m):
+                                q[i] += p * gathered[col, i]
+                if fresh:
+                    for i in range(m):
+                        q[i] = ca
+                for i in range(m):
+                    top[i] = max(top[i], q[i])  # the first of equal gains, as the core's
+            for i in range(n):
+                s = s0 + i
                 for g in range(n_goals):
-                    top[g] = max(top[g], q[g])  # the first of equal gains, as the core's
-            for g in range(n_goals):
-                if held[s, g]:
-                    v_out[s, g] = v[s, g]
-                else:
-                    v_out[s, g] = top[g]
-                    acc[g] += abs(top[g] - v[s, g])
+                    t = top[i * n_goals + g]
+                    if held[s, g]:
+                        v_out[s, g] = v[s, g]
+                    else:
+                        v_out[s, g] = t
+                        acc[g] += abs(t - v[s, g])
         for g in range(n_goals):
             partial[c, g] = acc[g]
     for g in range(n_goals):

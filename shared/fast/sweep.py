@@ -64,7 +64,6 @@ class Run:
         self._held = np.ascontiguousarray(np.asarray(held, dtype=bool).T)
         self._v = np.ascontiguousarray(np.asarray(v, dtype=np.float64).T)
         self._out = np.empty_like(self._v)
-        self._w = np.empty_like(self._v)
         n_states, n_goals = self._v.shape
         n_chunks = max(1, -(-n_states // kernels.SWEEP_CHUNK))
         self._partial = np.empty((n_chunks, n_goals))
@@ -77,7 +76,7 @@ class Run:
         s = self._sweeps
         kernels.bellman_sweep(
             self._r, self._v, self._held, s.next_state, s.idx, s.weight, s.cost, s.gamma,
-            self._out, self._w, self._partial, self.per_goal,
+            self._out, self._partial, self.per_goal,
         )  # fmt: skip
         self._v, self._out = self._out, self._v
         return float(kernels.residual_sum(self.per_goal))

@@ -1,14 +1,16 @@
 """Incremental rebuild: after a rack moves, recompute only what the change can reach.
 
-A state's average orientation towards a goal depends only on the tiles and distances inside
-the bounding box of its cell and its shortest-path region (the region is found by following
-distances, the sight lines to its cells stay inside that box). So, per goal, a cell's
-orientations are reused from the previous tables unless a changed tile, or a cell whose
-distance to that goal changed, lies in its recorded box grown by one cell (the one-cell margin
-covers the neighbours the region search looks at). Everything else is recomputed exactly as a
+A state's average orientation towards a goal depends only on its cell's shortest-path region
+(found by following distances) and on the sight lines to the region's cells, which stay inside
+the bounding box of the cell and its region. So, per goal, a cell's orientations are reused
+from the previous tables unless a changed tile, or a cell whose distance to that goal changed,
+lies in its recorded box grown by one cell (the one-cell margin covers the neighbours the
+region search looks at); and where one does, they are still reused when the region avoids the
+changed tiles in both layouts and each sight line that crosses a change sees the same in both
+(:func:`shared.fast.kernels.regions_unchanged`). Everything else is recomputed exactly as a
 cold build would, so the orientations, and hence the rewards, equal a cold build's bit for bit.
-Value iteration then starts from the previous values (mapped onto the new states) and runs to
-the same stop rule.
+Value iteration then runs as in a cold build (from zero values, to the same stop rule), so the
+values are a cold build's too.
 
 Handled changes: any set of tiles blocked or freed on a map of the same size (a rack block
 moved, a tile blocked or freed) and goals added, removed or moved (a goal is reused when its id
@@ -19,16 +21,18 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
 from shared.core.layout import N_HEADINGS, Layout
 from shared.core.mdp import Progress
 from shared.core.params import ModelParams
-from shared.core.planning import distance_fields
+from shared.core.planning import distance_fields, move_lengths, move_table
 from shared.core.policy import PolicyTables, build_policy
+from shared.fast import kernels
 from shared.fast.build import build_policy_fast, orientation_tables, value_iteration
 
 BLOCKED = -2
@@ -117,12 +121,44 @@ def _hits(
     return np.asarray(total > 0)
 
 
+def _near_tiles(changed: npt.NDArray[np.bool_], connectivity: int) -> npt.NDArray[np.bool_]:
+    """The tiles a shortest path must avoid to be one in both layouts: the changed tiles, and
+    with diagonal moves their 4-neighbours (a diagonal needs both tiles beside it free)."""
+    near = changed.copy()
+    if connectivity == 8:
+        near[1:, :] |= changed[:-1, :]
+        near[:-1, :] |= changed[1:, :]
+        near[:, 1:] |= changed[:, :-1]
+        near[:, :-1] |= changed[:, 1:]
+    return near
+
+
+class _Moves(NamedTuple):
+    cells: npt.NDArray[np.int64]
+    nbr: npt.NDArray[np.int64]
+    succ: npt.NDArray[np.uint8]
+    prefixes: tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]
+
+
+def _moves(layout: Layout, connectivity: int) -> _Moves:
+    nbr = np.ascontiguousarray(move_table(layout, connectivity))
+    dist = np.ascontiguousarray(distance_fields(layout, connectivity), dtype=np.float64)
+    succ = kernels.successor_moves(dist, nbr, move_lengths(connectivity))
+    cells = np.ascontiguousarray(layout.cells, dtype=np.int64)
+    return _Moves(cells, nbr, succ, kernels.blocked_prefixes(layout.free))
+
+
 def plan_reuse(
     old: Layout, old_tables: Reusable, new: Layout, connectivity: int
 ) -> tuple[
     npt.NDArray[np.bool_], list[tuple[int, int, npt.NDArray[np.int64], npt.NDArray[np.int64]]]
 ]:
     """Which ``(goal, cell)`` orientations of ``new`` must be computed.
+
+    A cell's orientations towards a kept goal are reused when its recorded region box, grown
+    by one, holds no changed tile and no cell whose distance to the goal changed; failing that,
+    when its shortest-path region and the sight lines to it avoid every changed tile in both
+    layouts (:func:`shared.fast.kernels.regions_unchanged`).
 
     Returns:
         ``(todo, reuse)``: ``todo`` ``(G_new, C_new)`` bool; ``reuse`` lists, per reused goal,
@@ -136,7 +172,7 @@ def plan_reuse(
     old_of_new = old_index[new_cells[:, 1], new_cells[:, 0]]  # -1 where the cell was a rack
     existed = old_of_new >= 0
     old_goal = {(g.id, g.cell): i for i, g in enumerate(old.goals)}
-    reuse = []
+    kept = []
     for gn, goal in enumerate(new.goals):
         go = old_goal.get((goal.id, goal.cell))
         if go is None:
@@ -150,6 +186,28 @@ def plan_reuse(
         trivial = d_then <= 0
         boxes = old_tables.region_box[go][oc].astype(np.int64)
         keep = np.where(trivial, d_now == d_then, ~_hits(integral, boxes, new.free.shape))
+        kept.append((gn, go, cand, oc, keep, ~trivial & ~keep & (d_now > 0)))
+    if any(ask.any() for *_, ask in kept):
+        pairs = np.concatenate(
+            [
+                np.stack([np.full(ask.sum(), gn), np.full(ask.sum(), go), cand[ask], oc[ask]], 1)
+                for gn, go, cand, oc, _, ask in kept
+            ]
+        ).astype(np.int64)
+        a, b = _moves(new, connectivity), _moves(old, connectivity)
+        ys, xs = np.nonzero(changed)
+        same = kernels.regions_unchanged(
+            pairs, a.cells, a.nbr, a.succ, a.prefixes, b.cells, b.nbr, b.succ, b.prefixes,
+            _near_tiles(changed, connectivity), np.stack([xs, ys], 1).astype(np.int64),
+            max(1, min(len(pairs), numba.get_num_threads() * 8)),
+        )  # fmt: skip
+        start = 0
+        for _, _, _, _, keep, ask in kept:
+            n = int(ask.sum())
+            keep[np.nonzero(ask)[0][same[start : start + n]]] = True
+            start += n
+    reuse = []
+    for gn, go, cand, oc, keep, _ in kept:
         todo[gn, cand[keep]] = False
         reuse.append((gn, go, cand[keep], oc[keep]))
     return todo, reuse

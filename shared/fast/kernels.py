@@ -197,6 +197,128 @@ def _region(p, g, succ, nbr, cells, queue, stamp, pos):
 
 
 @njit(cache=True, nogil=True)
+def _touches(sx, sy, cx, cy, qx, qy):
+    """Whether the segment between the centres of cells ``(sx, sy)`` and ``(cx, cy)`` meets
+    the closed tile ``(qx, qy)`` (its interior, an edge or a corner): exact, in doubled
+    integer coordinates (the tile's two axes and the segment's normal separate them or not)."""
+    ax, ay, bx, by = 2 * sx, 2 * sy, 2 * cx, 2 * cy
+    lo_x, hi_x, lo_y, hi_y = 2 * qx - 1, 2 * qx + 1, 2 * qy - 1, 2 * qy + 1
+    if min(ax, bx) > hi_x or max(ax, bx) < lo_x or min(ay, by) > hi_y or max(ay, by) < lo_y:
+        return False
+    dx, dy = bx - ax, by - ay
+    above = below = False
+    for kx in (lo_x, hi_x):
+        for ky in (lo_y, hi_y):
+            side = dx * (ky - ay) - dy * (kx - ax)
+            if side == 0:
+                return True
+            if side > 0:
+                above = True
+            else:
+                below = True
+    return above and below
+
+
+@njit(cache=True, nogil=True)
+def _region_apart(p, g, succ, nbr, cells, near, queue, mark, tag):
+    """The cells of ``p``'s shortest-path region towards goal ``g`` (:func:`_region`'s search,
+    ``mark``ed with ``tag``) into ``queue``; returns their number, or -1 as soon as one lies on
+    a ``near`` tile."""
+    n = 1
+    queue[0] = p
+    mark[p] = tag
+    if near[cells[p, 1], cells[p, 0]]:
+        return -1
+    head = 0
+    while head < n:
+        u = queue[head]
+        head += 1
+        bits = succ[g, u]
+        for a in range(nbr.shape[1]):
+            if (bits >> a) & 1:
+                v = nbr[u, a]
+                if mark[v] != tag:
+                    if near[cells[v, 1], cells[v, 0]]:
+                        return -1
+                    mark[v] = tag
+                    queue[n] = v
+                    n += 1
+    return n
+
+
+@njit(cache=True, parallel=True)
+def regions_unchanged(
+    pairs,
+    cells_new,
+    nbr_new,
+    succ_new,
+    prefixes_new,
+    cells_old,
+    nbr_old,
+    succ_old,
+    prefixes_old,
+    near,
+    changed,
+    chunks,
+):
+    """For each ``(g_new, g_old, c_new, c_old)`` row of ``pairs`` (a source cell and a goal in
+    both layouts): whether its vision-biased paths are the same in both.
+
+    They are when the source's shortest-path region avoids every ``near`` tile in both layouts
+    (the changed tiles, and for diagonal moves their 4-neighbours, whose racks decide whether a
+    diagonal may be taken) and no segment from the source to a cell of the region meets a
+    ``changed`` tile. Then every shortest path of one layout is one of the other (same cells,
+    same moves, same length), so the region, its distances and its moves are the same, and
+    every sight line to its cells crosses the same racks: the programme sees the same inputs.
+
+    Args:
+        pairs: ``(P, 4)`` int.
+        cells_new, cells_old: ``(C, 2)`` cell coordinates of each layout.
+        nbr_new, nbr_old: ``(C, M)`` move tables; ``succ_new``, ``succ_old`` their
+            :func:`successor_moves` ``(G, C)``.
+        prefixes_new, prefixes_old: :func:`blocked_prefixes` ``(rows, cols)`` of each grid.
+        near: ``(H, W)`` bool.
+        changed: ``(K, 2)`` ``(x, y)`` of the tiles blocked or freed.
+        chunks: Work items (each with its own scratch buffers).
+
+    Returns:
+        ``(P,)`` bool.
+    """
+    rows_new, cols_new = prefixes_new
+    rows_old, cols_old = prefixes_old
+    n_pairs = pairs.shape[0]
+    out = np.zeros(n_pairs, np.bool_)
+    for c in prange(chunks):
+        lo = c * n_pairs // chunks
+        hi = (c + 1) * n_pairs // chunks
+        q_new = np.empty(cells_new.shape[0], np.int64)
+        m_new = np.full(cells_new.shape[0], -1, np.int64)
+        q_old = np.empty(cells_old.shape[0], np.int64)
+        m_old = np.full(cells_old.shape[0], -1, np.int64)
+        for i in range(lo, hi):
+            gn, go, cn, co = pairs[i, 0], pairs[i, 1], pairs[i, 2], pairs[i, 3]
+            if _region_apart(co, go, succ_old, nbr_old, cells_old, near, q_old, m_old, i) < 0:
+                continue
+            n = _region_apart(cn, gn, succ_new, nbr_new, cells_new, near, q_new, m_new, i)
+            if n < 0:
+                continue
+            sx, sy = cells_new[cn, 0], cells_new[cn, 1]
+            clear = True
+            for j in range(n):
+                ux, uy = cells_new[q_new[j], 0], cells_new[q_new[j], 1]
+                for k in range(changed.shape[0]):
+                    if _touches(sx, sy, ux, uy, changed[k, 0], changed[k, 1]):
+                        # the sight line crosses a change: the same answer in both layouts?
+                        seen_new = line_of_sight(rows_new, cols_new, sx, sy, ux, uy)
+                        clear = seen_new == line_of_sight(rows_old, cols_old, sx, sy, ux, uy)
+                        break
+                if not clear:
+                    break
+            out[i] = clear
+    return out
+
+
+@njit(cache=True, nogil=True)
 def _summarise_source(
     p,
     rows,

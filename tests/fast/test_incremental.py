@@ -94,3 +94,50 @@ def test_moved_rack_block_reuses_most_orientations(params: ModelParams) -> None:
     todo, _ = plan_reuse(lay, old_tables, new, params.connectivity)
     assert 0 < todo.mean() < 0.8
     assert_same(rebuild(lay, old_tables, new, params), build_policy_fast(new, params))
+
+
+def test_a_change_beside_a_region_and_off_its_sight_lines_keeps_it() -> None:
+    """The change lies in the pair's recorded box grown by one (the box test alone would
+    recompute it), but not on its region nor on a sight line to the region: reused, and the
+    tables still equal a cold build's."""
+    rows = ["..........", "..........", "..........", "..........", ".........."]
+    goals = {"g": (9, 4), "h": (0, 0)}
+    lay = layout_from_rows(rows, goals)
+    blocked = [r for r in rows]
+    blocked[1] = ".....#...."  # tile (5, 3): the first row is y = 4
+    new = layout_from_rows(blocked, goals)
+    assert not new.free[3, 5]
+    params = ModelParams()
+    old_tables = build_policy_fast(lay, params)
+    source = int(lay.cell_index[4, 0])
+    x_lo, x_hi, y_lo, y_hi = old_tables.region_box[0, source]
+    assert (x_lo, x_hi, y_lo, y_hi) == (0, 9, 4, 4)  # the row y = 4: (5, 3) is in the grown box
+    todo, _ = plan_reuse(lay, old_tables, new, params.connectivity)
+    assert not todo[0, int(new.cell_index[4, 0])]
+    assert todo[1].any()  # towards (0, 0) the blocked tile is on shortest paths
+    assert_same(rebuild(lay, old_tables, new, params), build_policy_fast(new, params))
+
+
+def _touches_reference(s: tuple[int, int], c: tuple[int, int], q: tuple[int, int]) -> bool:
+    """Segment between cell centres against the closed tile, by clipping in exact fractions."""
+    from fractions import Fraction
+
+    t0, t1 = Fraction(0), Fraction(1)
+    for p0, p1, q0 in ((s[0], c[0], q[0]), (s[1], c[1], q[1])):
+        d = p1 - p0
+        lo, hi = Fraction(2 * q0 - 1, 2), Fraction(2 * q0 + 1, 2)
+        if d == 0:
+            if not lo <= p0 <= hi:
+                return False
+            continue
+        a, b = (lo - p0) / d, (hi - p0) / d
+        t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+    return t0 <= t1
+
+
+@settings(max_examples=300, deadline=None)
+@given(*(st.tuples(st.integers(-4, 4), st.integers(-4, 4)) for _ in range(3)))
+def test_touches_is_exact(s: tuple[int, int], c: tuple[int, int], q: tuple[int, int]) -> None:
+    from shared.fast.kernels import _touches
+
+    assert bool(_touches(*s, *c, *q)) == _touches_reference(s, c, q)

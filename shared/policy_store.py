@@ -382,6 +382,25 @@ class CacheResult:
     rebuilt_reason: str | None = None
 
 
+@dataclass(frozen=True)
+class StoredBuild:
+    """What :meth:`PolicyCache.store` did.
+
+    Attributes:
+        key: Content address.
+        path: The file the tables live in.
+        cached: True when a verified file was there already (nothing was built).
+        nbytes: File size.
+        rebuilt_reason: Why a present file was not used (corrupt, ...), else ``None``.
+    """
+
+    key: str
+    path: Path
+    cached: bool
+    nbytes: int
+    rebuilt_reason: str | None = None
+
+
 TEMPORARY_GLOB = ".*.aislpol.*"
 """The temporary files of :func:`save_tables` (``.<key>.aislpol.<random>``)."""
 STALE_TEMPORARY_S = 60.0
@@ -435,6 +454,25 @@ class PolicyCache:
         if tuple(header.get("goal_ids", ())) != layout.goal_ids:
             return None
         return StoredFile(key, path, int(header.get("iterations", 0)), len(data))
+
+    def store(self, layout: Layout, params: ModelParams, build: Any) -> StoredBuild:
+        """:meth:`get_or_build` for a server of the files' bytes: the same file, found and
+        verified (:meth:`find`) or built with ``build(layout, params)`` and stored, but its
+        tables are never decoded (no gains recomputed, nothing read back)."""
+        found = self.find(layout, params)
+        if found is not None:
+            return StoredBuild(found.key, found.path, True, found.nbytes)
+        key = policy_key(layout, params)
+        path = self.path_for(key)
+        reason = None
+        if path.exists():
+            try:
+                load_tables(path, expect_key=key)
+                reason = f"{path}: tables do not match the layout's goals or states"
+            except PolicyStoreError as exc:
+                reason = str(exc)
+        nbytes = save_tables(path, build(layout, params), key, params)
+        return StoredBuild(key, path, False, nbytes, reason)
 
     def get_or_build(self, layout: Layout, params: ModelParams, build: Any) -> CacheResult:
         """Load the tables of ``(layout, params)``, or build them with ``build(layout, params)``

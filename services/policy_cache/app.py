@@ -356,12 +356,12 @@ class PolicyCacheService:
                     return build_policy_sharded(lay, params, processes)
                 return build_policy_fast(lay, params, progress=progress)
 
-            result = self.cache.get_or_build(reg.loaded.layout, reg.loaded.model, cold)
+            result = self.cache.store(reg.loaded.layout, reg.loaded.model, cold)
             key, path, cached, reason, message = (
                 result.key, result.path, result.cached, result.rebuilt_reason, ""
             )  # fmt: skip
         else:
-            result = self.cache.get_or_build(
+            result = self.cache.store(
                 reg.loaded.layout,
                 reg.loaded.model,
                 lambda lay, params: rebuild(seed.layout, old, lay, params, progress),

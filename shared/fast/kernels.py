@@ -279,7 +279,7 @@ def regions_unchanged(
         prefixes_new, prefixes_old: :func:`blocked_prefixes` ``(rows, cols)`` of each grid.
         near: ``(H, W)`` bool.
         changed: ``(K, 2)`` ``(x, y)`` of the tiles blocked or freed.
-        chunks: Work items (each with its own scratch buffers).
+        chunks: Work items, dealt the pairs round-robin (each with its own scratch buffers).
 
     Returns:
         ``(P,)`` bool.
@@ -289,13 +289,11 @@ def regions_unchanged(
     n_pairs = pairs.shape[0]
     out = np.zeros(n_pairs, np.bool_)
     for c in prange(chunks):
-        lo = c * n_pairs // chunks
-        hi = (c + 1) * n_pairs // chunks
         q_new = np.empty(cells_new.shape[0], np.int64)
         m_new = np.full(cells_new.shape[0], -1, np.int64)
         q_old = np.empty(cells_old.shape[0], np.int64)
         m_old = np.full(cells_old.shape[0], -1, np.int64)
-        for i in range(lo, hi):
+        for i in range(c, n_pairs, chunks):  # interleaved, as in summarise_all
             gn, go, cn, co = pairs[i, 0], pairs[i, 1], pairs[i, 2], pairs[i, 3]
             if _region_apart(co, go, succ_old, nbr_old, cells_old, near, q_old, m_old, i) < 0:
                 continue
@@ -449,14 +447,13 @@ def summarise_all(
     ``nbr`` ``(C, M)`` the move table (4 or 8 moves), ``dist`` ``(G, C)`` float the distance
     fields of ``shared.core.planning`` and ``succ`` their :func:`successor_moves`.
 
-    Sources are split into ``chunks`` contiguous runs processed in parallel, each with its own
-    scratch buffers.
+    Sources are dealt round-robin into ``chunks`` work items processed in parallel, each with
+    its own scratch buffers (neighbouring sources have regions of like size, so dealing them
+    out keeps the threads' shares even where the costly sources cluster).
     """
     n_cells = cells.shape[0]
     n_src = sources.shape[0]
     for c in prange(chunks):
-        lo = c * n_src // chunks
-        hi = (c + 1) * n_src // chunks
         memo = np.empty(n_cells, np.int16)
         queue = np.empty(n_cells, np.int64)
         stamp = np.empty(n_cells, np.int64)
@@ -464,7 +461,7 @@ def summarise_all(
         best = np.empty((n_cells, 8), np.int32)
         choice = np.empty((n_cells, 8), np.int8)
         chain = np.empty(n_cells, np.int64)
-        for i in range(lo, hi):
+        for i in range(c, n_src, chunks):  # interleaved: neighbouring sources cost alike
             _summarise_source(
                 sources[i],
                 rows,

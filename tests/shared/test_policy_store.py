@@ -98,6 +98,35 @@ def test_cache_builds_once_and_rebuilds_corrupt_files(tmp_path: Path) -> None:
     assert load_tables(third.path).iterations == first.tables.iterations
 
 
+def test_store_writes_what_get_or_build_writes_without_decoding_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shared.policy_store as store
+
+    calls = []
+
+    def build(layout, params):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        return build_policy(layout, params)
+
+    reference = PolicyCache(tmp_path / "a").get_or_build(LAY, ModelParams(), build)
+    cache = PolicyCache(tmp_path / "b")
+    with monkeypatch.context() as m:  # no file there: nothing may be decoded
+        m.setattr(store, "load_tables", lambda *a, **k: pytest.fail("tables decoded"))
+        first = cache.store(LAY, ModelParams(), build)
+        second = cache.store(LAY, ModelParams(), build)
+    assert (first.cached, second.cached, len(calls)) == (False, True, 2)
+    assert (first.key, first.rebuilt_reason) == (reference.key, None)
+    assert first.path.read_bytes() == reference.path.read_bytes()
+    assert first.nbytes == reference.nbytes
+    data = first.path.read_bytes()
+    first.path.write_bytes(data[:-1] + bytes([data[-1] ^ 0xFF]))  # the checksum no longer fits
+    third = cache.store(LAY, ModelParams(), build)
+    assert not third.cached and len(calls) == 3
+    assert third.rebuilt_reason is not None and "checksum" in third.rebuilt_reason
+    assert third.path.read_bytes() == reference.path.read_bytes()
+
+
 def test_a_miss_and_a_hit_return_the_same_stored_tables(tmp_path: Path) -> None:
     """The tables a build returns are the stored ones (float32-rounded where safe), so what is
     computed with them does not depend on whether the cache had them."""

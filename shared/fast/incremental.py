@@ -157,8 +157,9 @@ def plan_reuse(
 
     A cell's orientations towards a kept goal are reused when its recorded region box, grown
     by one, holds no changed tile and no cell whose distance to the goal changed; failing that,
-    when its shortest-path region and the sight lines to it avoid every changed tile in both
-    layouts (:func:`shared.fast.kernels.regions_unchanged`).
+    when its shortest-path region avoids the changed tiles in both layouts and each sight line
+    from it into the region that meets a changed tile sees the same in both
+    (:func:`shared.fast.kernels.regions_unchanged`).
 
     Returns:
         ``(todo, reuse)``: ``todo`` ``(G_new, C_new)`` bool; ``reuse`` lists, per reused goal,

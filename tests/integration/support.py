@@ -210,7 +210,16 @@ def by_seq(items: list[dict[str, Any]]) -> list[dict[str, Any]]:
     seen: dict[int, dict[str, Any]] = {}
     for item in items:
         first = seen.setdefault(item["seq"], item)
-        assert first == item, f"seq {item['seq']} published twice with different content"
+        if first != item:
+            differs = {
+                k: (first.get(k), item.get(k))
+                for k in first.keys() | item.keys()
+                if first.get(k) != item.get(k)
+            }
+            raise AssertionError(
+                f"{item.get('worker_id')}: seq {item['seq']} published twice with different "
+                f"content: {differs}"
+            )
     return [seen[s] for s in sorted(seen)]
 
 

@@ -162,16 +162,17 @@ def successor_moves(dist, nbr, step):
 
 
 @njit(cache=True, nogil=True)
-def _region(p, g, succ, nbr, cells, queue, stamp, pos):
+def _region(p, g, succ, nbr, cells, queue, stamp, pos, tag):
     """Cells on some shortest path from ``p`` to goal ``g``, in breadth-first order (every
     shortest path to a cell has the same number of moves, so the reverse order is a
     topological order of the shortest-path DAG); ``succ`` is :func:`successor_moves`.
+    ``stamp`` marks the cells met with ``tag`` (it must hold no ``tag`` before the search).
 
     Returns ``(n, x_lo, x_hi, y_lo, y_hi)``: the cells are ``queue[:n]`` (``pos`` gives each
     one's index there), within that bounding box."""
     n = 1
     queue[0] = p
-    stamp[p] = g
+    stamp[p] = tag
     pos[p] = 0
     x_lo = x_hi = cells[p, 0]
     y_lo = y_hi = cells[p, 1]
@@ -183,8 +184,8 @@ def _region(p, g, succ, nbr, cells, queue, stamp, pos):
         for a in range(nbr.shape[1]):
             if (bits >> a) & 1:
                 v = nbr[u, a]
-                if stamp[v] != g:
-                    stamp[v] = g
+                if stamp[v] != tag:
+                    stamp[v] = tag
                     queue[n] = v
                     pos[v] = n
                     n += 1
@@ -220,30 +221,12 @@ def _touches(sx, sy, cx, cy, qx, qy):
 
 
 @njit(cache=True, nogil=True)
-def _region_apart(p, g, succ, nbr, cells, near, queue, mark, tag):
-    """The cells of ``p``'s shortest-path region towards goal ``g`` (:func:`_region`'s search,
-    ``mark``ed with ``tag``) into ``queue``; returns their number, or -1 as soon as one lies on
-    a ``near`` tile."""
-    n = 1
-    queue[0] = p
-    mark[p] = tag
-    if near[cells[p, 1], cells[p, 0]]:
-        return -1
-    head = 0
-    while head < n:
-        u = queue[head]
-        head += 1
-        bits = succ[g, u]
-        for a in range(nbr.shape[1]):
-            if (bits >> a) & 1:
-                v = nbr[u, a]
-                if mark[v] != tag:
-                    if near[cells[v, 1], cells[v, 0]]:
-                        return -1
-                    mark[v] = tag
-                    queue[n] = v
-                    n += 1
-    return n
+def _meets(queue, n, cells, near):
+    """Whether one of the cells ``queue[:n]`` lies on a ``near`` tile."""
+    j = 0
+    while j < n and not near[cells[queue[j], 1], cells[queue[j], 0]]:
+        j += 1
+    return j < n
 
 
 @njit(cache=True, parallel=True)
@@ -291,14 +274,17 @@ def regions_unchanged(
     for c in prange(chunks):
         q_new = np.empty(cells_new.shape[0], np.int64)
         m_new = np.full(cells_new.shape[0], -1, np.int64)
+        p_new = np.empty(cells_new.shape[0], np.int64)
         q_old = np.empty(cells_old.shape[0], np.int64)
         m_old = np.full(cells_old.shape[0], -1, np.int64)
+        p_old = np.empty(cells_old.shape[0], np.int64)
         for i in range(c, n_pairs, chunks):  # interleaved, as in summarise_all
             gn, go, cn, co = pairs[i, 0], pairs[i, 1], pairs[i, 2], pairs[i, 3]
-            if _region_apart(co, go, succ_old, nbr_old, cells_old, near, q_old, m_old, i) < 0:
+            n = _region(co, go, succ_old, nbr_old, cells_old, q_old, m_old, p_old, i)[0]
+            if _meets(q_old, n, cells_old, near):
                 continue
-            n = _region_apart(cn, gn, succ_new, nbr_new, cells_new, near, q_new, m_new, i)
-            if n < 0:
+            n = _region(cn, gn, succ_new, nbr_new, cells_new, q_new, m_new, p_new, i)[0]
+            if _meets(q_new, n, cells_new, near):
                 continue
             sx, sy = cells_new[cn, 0], cells_new[cn, 1]
             clear = True
@@ -348,7 +334,7 @@ def _summarise_source(
     for g in range(dist.shape[0]):
         if not todo[g, p] or dist[g, p] <= 0.0:
             continue
-        n, x_lo, x_hi, y_lo, y_hi = _region(p, g, succ, nbr, cells, queue, stamp, pos)
+        n, x_lo, x_hi, y_lo, y_hi = _region(p, g, succ, nbr, cells, queue, stamp, pos, g)
         box[g, p, 0] = x_lo
         box[g, p, 1] = x_hi
         box[g, p, 2] = y_lo

@@ -57,6 +57,9 @@ class Peers:
     def release(self, worker: str, out: Out) -> None:
         raise NotImplementedError
 
+    def let_go(self, worker: str) -> bytes | None:
+        raise NotImplementedError
+
     def expire(self, worker: str, reason: str, now: float, out: Out) -> None:
         raise NotImplementedError
 
@@ -88,7 +91,7 @@ class Peers:
         slot = self.workers.slot(worker)
         if theirs is None or theirs <= (0 if slot is None else slot.seq):
             return False
-        self.workers.let_go(worker)  # the newer state is appended after ours
+        self.let_go(worker)  # ours kept; the newer state is appended after it
         self.counters["tracks_found_stale"] += 1
         log.warning("dropped the stale track of %s (another tracker is at seq %d)", worker, theirs)
         return True
@@ -194,11 +197,13 @@ class Peers:
         router may have expired this session, and other trackers may have taken its workers
         over and gone on. Let every track go, without a hand-over (the state may be stale), and
         take each worker over again once the session is back: from the newest state the live
-        trackers hold (asked again) or, if nobody went on, from this tracker's own."""
+        trackers hold (asked again) or, if nobody went on, from this tracker's own exact state
+        (kept, not published: with every pose it processed, also those before a first
+        estimate)."""
         log.warning("the loop stalled for %.1f s: re-taking every worker over", stalled_s)
         self.counters["stalls"] += 1
         for worker in self.workers.tracked():
-            self.workers.let_go(worker)
+            self.let_go(worker)
             self.workers.acquire(worker, now + STALL_GRACE_S)
         self.settled_at = now + STALL_GRACE_S
         self.prefill_due = True

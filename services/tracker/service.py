@@ -293,23 +293,32 @@ class Tracker(Peers):
             self.handle(worker, key, payload, start, out)
         return self.workers.slot(worker)
 
+    def let_go(self, worker: str) -> bytes | None:
+        """Stop tracking ``worker``, keeping its exact state (a hand-over message, the state
+        after the last pose processed, with the no-step poses since its last estimate) in its
+        buffer, so that a take-over back resumes from it unless a newer state arrives; returns
+        that message (``None`` without a layout: the last estimate is kept)."""
+        slot, buf = self.workers.let_go(worker)
+        layout, goals = self.following.layout, self.following.goals
+        if layout is None or goals is None:
+            return None
+        buf.handover = encode(
+            TrackHandover(
+                worker_id=worker,
+                layout_id=layout,
+                goal_ids=list(goals),
+                seq=slot.seq,
+                track=track_state(slot.track),
+                instance=self.settings.instance,
+            )
+        )
+        return buf.handover
+
     def release(self, worker: str, out: Out) -> None:
         """Stop tracking a worker that now belongs to another tracker: publish its state for
         the new owner, keep what a take-over back would need."""
-        slot, buf = self.workers.let_go(worker)
-        layout, goals = self.following.layout, self.following.goals
-        if layout is not None and goals is not None:
-            body = encode(
-                TrackHandover(
-                    worker_id=worker,
-                    layout_id=layout,
-                    goal_ids=list(goals),
-                    seq=slot.seq,
-                    track=track_state(slot.track),
-                    instance=self.settings.instance,
-                )
-            )
-            buf.handover = body
+        body = self.let_go(worker)
+        if body is not None:
             out.append(Outgoing(self.keys.worker_handover(worker, self.ns), body))
         self.counters["workers_released"] += 1
 

@@ -441,38 +441,41 @@ class PolicyCache:
         """The verified file of ``(layout, params)`` without decoding its tables (the gains are
         recomputed only when they are needed: :meth:`get_or_build`), or ``None`` when there is
         none or it does not verify (then :meth:`get_or_build` rebuilds it)."""
+        found = self._verified(layout, params)
+        return found if isinstance(found, StoredFile) else None
+
+    def _verified(self, layout: Layout, params: ModelParams) -> StoredFile | str | None:
+        """The file of ``(layout, params)`` checked without decoding its tables: the file, why
+        it is there but unusable, or ``None`` when there is none."""
         key = policy_key(layout, params)
         path = self.path_for(key)
+        if not path.exists():
+            return None
         try:
             data = path.read_bytes()
             header, arrays = _read(data, str(path))
-        except (OSError, PolicyStoreError):
-            return None
+        except (OSError, PolicyStoreError) as exc:
+            return str(exc)
         v = arrays.get("v")
-        if header.get("key") != key or v is None or v.shape != (len(layout.goals), layout.n_states):
-            return None
+        if header.get("key") != key:
+            return f"{path}: written for key {header.get('key')!r}, not {key!r}"
+        if v is None or v.shape != (len(layout.goals), layout.n_states):
+            return f"{path}: tables do not match the layout's goals or states"
         if tuple(header.get("goal_ids", ())) != layout.goal_ids:
-            return None
+            return f"{path}: tables do not match the layout's goals or states"
         return StoredFile(key, path, int(header.get("iterations", 0)), len(data))
 
     def store(self, layout: Layout, params: ModelParams, build: Any) -> StoredBuild:
         """:meth:`get_or_build` for a server of the files' bytes: the same file, found and
         verified (:meth:`find`) or built with ``build(layout, params)`` and stored, but its
         tables are never decoded (no gains recomputed, nothing read back)."""
-        found = self.find(layout, params)
-        if found is not None:
+        found = self._verified(layout, params)
+        if isinstance(found, StoredFile):
             return StoredBuild(found.key, found.path, True, found.nbytes)
         key = policy_key(layout, params)
         path = self.path_for(key)
-        reason = None
-        if path.exists():
-            try:
-                load_tables(path, expect_key=key)
-                reason = f"{path}: tables do not match the layout's goals or states"
-            except PolicyStoreError as exc:
-                reason = str(exc)
         nbytes = save_tables(path, build(layout, params), key, params)
-        return StoredBuild(key, path, False, nbytes, reason)
+        return StoredBuild(key, path, False, nbytes, found)
 
     def get_or_build(self, layout: Layout, params: ModelParams, build: Any) -> CacheResult:
         """Load the tables of ``(layout, params)``, or build them with ``build(layout, params)``

@@ -79,17 +79,47 @@ class Resume:
     source: str = "estimate"
 
 
+def seq_of(payload: bytes) -> int | None:
+    """The ``seq`` of an estimate or hand-over payload (``None`` if it has none).
+
+    >>> seq_of(b'{"seq": 7}'), seq_of(b"[]"), seq_of(b"{"), seq_of(b"[" * 100_000)
+    (7, None, None, None)
+    """
+    try:
+        seq = json.loads(payload).get("seq")
+    except (ValueError, AttributeError, RecursionError):  # nested too deeply for the decoder
+        return None
+    return seq if isinstance(seq, int) else None
+
+
 def last_resumable(intents: deque[bytes] | list[bytes]) -> Resume | None:
-    """The newest decodable estimate whose state is resumable (``None`` if there is none)."""
-    for payload in reversed(intents):
+    """The decodable estimate with the highest ``seq`` whose state is resumable (of equal
+    ``seq``, the one that arrived last; ``None`` if there is none).
+
+    By ``seq``, not by arrival: during a take-over two trackers may publish for one worker,
+    and an older estimate of the one that lagged can arrive after a newer one.
+    """
+    best: Resume | None = None
+    for payload in intents:
         try:
             est = decode(IntentEstimate, payload)
         except WireError:
             continue
-        if est.track.resumable:
+        if est.track.resumable and (best is None or est.seq >= best.seq):
             goals = tuple(list(est.probabilities)[:-2])
-            return Resume(est.seq, est.layout_id, goals, est.track)
-    return None
+            best = Resume(est.seq, est.layout_id, goals, est.track)
+    return best
+
+
+def keep_handover(buffer: WorkerBuffer, payload: bytes) -> bool:
+    """Keep a hand-over message unless the buffer holds one with a higher ``seq`` (a message
+    without a ``seq`` is kept only where there is none with one). True when kept."""
+    if buffer.handover is not None:
+        ours, theirs = seq_of(buffer.handover), seq_of(payload)
+        if ours is not None and (theirs is None or theirs < ours):
+            return False
+    buffer.handover = payload
+    return True
 
 
 def newest_state(buffer: WorkerBuffer) -> Resume | None:

@@ -8,11 +8,11 @@ handler returns what to publish and reads the time from the injected clock.
 
 from __future__ import annotations
 
-import json
 import logging
 from collections import Counter
 from collections.abc import Callable
 
+from services.tracker.handover import keep_handover, seq_of
 from services.tracker.membership import Membership
 from services.tracker.outgoing import Outgoing
 from services.tracker.ownership import STALL_GRACE_S, members_changed
@@ -23,19 +23,6 @@ from shared.keys import KeySpace
 
 log = logging.getLogger("aislesight.tracker")
 Out = list[Outgoing]
-
-
-def seq_of(payload: bytes) -> int | None:
-    """The ``seq`` of an estimate or hand-over payload (``None`` if it has none).
-
-    >>> seq_of(b'{"seq": 7}'), seq_of(b"[]"), seq_of(b"{"), seq_of(b"[" * 100_000)
-    (7, None, None, None)
-    """
-    try:
-        seq = json.loads(payload).get("seq")
-    except (ValueError, AttributeError, RecursionError):  # nested too deeply for the decoder
-        return None
-    return seq if isinstance(seq, int) else None
 
 
 class Peers:
@@ -103,7 +90,8 @@ class Peers:
             return
         if self.workers.is_tracked(worker) and not self.stale_if_behind(worker, payload):
             return
-        self.workers.keep(worker, self.clock()).handover = payload
+        if not keep_handover(self.workers.keep(worker, self.clock()), payload):
+            self.counters["handovers_older_than_kept"] += 1
 
     def on_expired(self, key: str, same_pool: bool) -> None:
         """Another tracker expired a worker: forget its estimates (a new track starts)."""

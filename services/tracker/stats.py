@@ -59,6 +59,7 @@ COUNTERS = (
     "workers_expired_gone",
     "tracks_carried",
     "tracks_found_stale",
+    "handovers_older_than_kept",
     "foreign_intents_for_tracked",
     "models_loaded",
     "active_requests_ignored",

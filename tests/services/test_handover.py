@@ -2,7 +2,13 @@ import math
 
 import pytest
 
-from services.tracker.handover import WorkerBuffer, newest_state, pending_poses, resume_track
+from services.tracker.handover import (
+    WorkerBuffer,
+    keep_handover,
+    newest_state,
+    pending_poses,
+    resume_track,
+)
 from shared.core.intent import IntentModel, Track, advance, new_track
 from shared.core.motion import Pose
 from shared.core.params import ModelParams
@@ -105,3 +111,34 @@ def test_garbage_from_the_bus_is_never_resumed_from(model: IntentModel) -> None:
     found = newest_state(buf)
     assert found is not None and found.seq == seq  # the newest valid estimate
     assert newest_state(WorkerBuffer(8, 0.0)) is None
+
+
+def test_the_state_with_the_highest_seq_wins_whatever_the_arrival_order(
+    model: IntentModel,
+) -> None:
+    # two trackers published for the worker during a take-over, and the lagging one's
+    # estimate of an earlier pose arrived last
+    payloads, track, seq = published(model, WALK[:3])
+    lagging, _, _ = published(model, WALK[:2])
+    buf = WorkerBuffer(8, 0.0)
+    buf.intents.extend([*payloads, lagging[-1]])
+    found = newest_state(buf)
+    assert found is not None and found.seq == seq
+    assert resume_track(found, model, "L").motion == track.motion
+
+
+def test_an_older_handover_never_replaces_a_newer_one(model: IntentModel) -> None:
+    _, track, seq = published(model, WALK[:3])
+    _, earlier, _ = published(model, WALK[:2])
+    newer = TrackHandover(
+        worker_id="w", layout_id="L", goal_ids=["a", "b"], seq=seq,
+        track=track_state(track), instance="t1",
+    )  # fmt: skip
+    older = newer.model_copy(update={"seq": seq - 1, "track": track_state(earlier)})
+    buf = WorkerBuffer(8, 0.0)
+    assert keep_handover(buf, encode(newer))
+    assert not keep_handover(buf, encode(older))
+    assert not keep_handover(buf, b"{not json")
+    found = newest_state(buf)
+    assert found is not None and found.source == "handover" and found.state == newer.track
+    assert keep_handover(buf, encode(newer.model_copy(update={"seq": seq + 1})))

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from services.tracker import channels, ownership, peers, tracking
+from services.tracker import channels, handover, ownership, peers, tracking
 from services.tracker.channels import Channel
 from services.tracker.fetcher import Fetched
 from services.tracker.ownership import KEEP, TRACK, WAIT, route_pose, stalled
@@ -28,7 +28,7 @@ MODEL = IntentModel(LAY, build_policy(LAY, ModelParams()))
 
 
 def test_doctests() -> None:
-    for module in (channels, ownership, peers, tracking):
+    for module in (channels, handover, ownership, peers, tracking):
         assert doctest.testmod(module).failed == 0, module.__name__
 
 

@@ -49,7 +49,7 @@ test-containers: install
 
 bench: install
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
-	$(BIN)/python bench/policy_build.py --connectivity 8
+	$(BIN)/python bench/policy_build.py --connectivity 8 --report docs/performance/floors-offline.md
 	$(BIN)/python bench/build_parts.py
 	$(BIN)/python bench/core_step.py
 

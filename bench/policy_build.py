@@ -4,6 +4,8 @@
     .venv/bin/python bench/policy_build.py --quick    # paper map and one warehouse only
     .venv/bin/python bench/policy_build.py --quick --connectivity 8   # also 8-connected builds
     .venv/bin/python bench/policy_build.py --no-rebuild   # without the end-to-end rebuild
+    .venv/bin/python bench/policy_build.py --report docs/performance/floors-offline.md
+                                       # also write the offline floors' table of this run
     .venv/bin/python bench/policy_build.py --shards [--shard-map M --shard-goals G --repeats R]
                                        # only: one process against goal shards, same run
 
@@ -16,6 +18,11 @@ then one process against goal shards in one process per core (``shared.fast.shar
 checked equal); then the cache hit through ``aislesight policy build`` (the whole command); then
 ``bench/layout_rebuild.py`` (a rack moved on the running system: put the changed layout -> the
 tracker's first estimate on it, incremental against cold rebuilds in the same run).
+With ``--report FILE`` the offline rows of the real-warehouse floors (``docs/performance.md``) are
+also written to ``FILE`` as a Markdown table: each case's figure before the work on them (a
+constant), its floor, and this run's figure, with whether the floor is met (a case this run did
+not measure, e.g. under ``--quick``, says so). ``make bench`` writes
+``docs/performance/floors-offline.md`` this way.
 With ``--connectivity 8`` every warehouse case is also built with diagonal moves
 (``ModelParams.connectivity = 8``), and the 8-connected cold and incremental times are printed
 as ratios against the 4-connected ones of the same run.
@@ -36,6 +43,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -321,6 +329,128 @@ def print_shards(r: dict[str, object]) -> None:
     )
 
 
+class Floor(NamedTuple):
+    """One offline row of the real-warehouse floors (``docs/performance.md``)."""
+
+    case: str
+    before: str  # the figure before the work on the floors
+    floor: str
+    where: str  # a map (with ``goals``), or ``cache-hit`` / ``put-to-estimate``
+    goals: int
+    field: str  # of :func:`run_case`'s result
+    limit: float
+
+
+FLOORS = (
+    Floor(
+        "warehouse-10-20-10-2-1, 10 goals, cold", "4.3 s", "≤ 2 s", WAREHOUSES[0], 10, "cold_s", 2.0
+    ),
+    Floor(
+        "same, one rack block moved (incremental)",
+        "2.7 s",
+        "≤ 0.5 s",
+        WAREHOUSES[0],
+        10,
+        "incremental_s",
+        0.5,
+    ),
+    Floor(
+        "same, cache hit through `aislesight policy build`",
+        "0.57 s",
+        "≤ 0.3 s",
+        "cache-hit",
+        0,
+        "s",
+        0.3,
+    ),
+    Floor(
+        "same, put changed layout → the tracker's first estimate",
+        "cold rebuild",
+        "≤ 1 s",
+        "put-to-estimate",
+        0,
+        "s",
+        1.0,
+    ),
+    Floor(
+        "warehouse-20-40-10-2-2, 20 goals, cold",
+        "324 s",
+        "≤ 60 s",
+        WAREHOUSES[3],
+        20,
+        "cold_s",
+        60.0,
+    ),
+    Floor("same, 50 goals, cold", "not measured", "≤ 150 s", WAREHOUSES[3], 50, "cold_s", 150.0),
+    Floor(
+        "same, 50 goals, peak memory",
+        "not measured",
+        "≤ 2 GB",
+        WAREHOUSES[3],
+        50,
+        "peak_mb",
+        2048.0,
+    ),
+    Floor("same, one rack block moved", "260 s", "≤ 5 s", WAREHOUSES[3], 20, "incremental_s", 5.0),
+    Floor(
+        "stored tables, largest map, 50 goals",
+        "~575 MB (extrapolated)",
+        "≤ 200 MB",
+        WAREHOUSES[3],
+        50,
+        "bytes",
+        200e6,
+    ),
+)
+"""The offline rows of the real-warehouse floors (``docs/performance.md``)."""
+
+
+def _figure(field: str, value: float) -> str:
+    if field == "bytes":
+        return f"{value / 1e6:.1f} MB ({int(value):,} bytes)"
+    if field == "peak_mb":
+        return f"{value:,.0f} MB"
+    return f"{value:.2f} s"
+
+
+def floors_report(rows: list[dict[str, object]], extra: dict[str, float], note: str) -> str:
+    """The offline floors as a Markdown table, from this run's ``rows`` (:func:`run_case`
+    results) and ``extra`` (``cache-hit``, ``put-to-estimate``: seconds)."""
+    found = {(r.get("map"), r.get("goals")): r for r in rows if r.get("connectivity", 4) == 4}
+    lines = [
+        "# Offline floors, as last measured",
+        "",
+        "Written by `bench/policy_build.py --report` (`make bench`); do not edit by hand. " + note,
+        "",
+        "| case | before | floor | this run | met |",
+        "|---|---|---|---|---|",
+    ]
+    for f in FLOORS:
+        if f.where in extra:
+            value: float | None = extra[f.where]
+        else:
+            r = found.get((f.where, f.goals), {})
+            value = float(r[f.field]) if f.field in r else None  # type: ignore[arg-type]
+        if value is None:
+            got, met = "not measured in this run", "–"
+        else:
+            got, met = _figure(f.field, value), "**yes**" if value <= f.limit else "no"
+        lines.append(f"| {f.case} | {f.before} | {f.floor} | {got} | {met} |")
+    return "\n".join(lines) + "\n"
+
+
+def rebuild_medians(stdout: str) -> dict[str, float]:
+    """``put-to-estimate``: the median over ``bench/layout_rebuild.py``'s printed runs of the
+    incremental policy cache (its JSON lines with ``cold_rebuilds`` false)."""
+    runs = []
+    for line in stdout.splitlines():
+        if line.startswith("{"):
+            r = json.loads(line)
+            if not r.get("cold_rebuilds"):
+                runs.append(float(r["put_to_estimate_s"]))
+    return {"put-to-estimate": float(np.median(runs))} if runs else {}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--case", help=argparse.SUPPRESS)
@@ -337,6 +467,7 @@ def main() -> None:
     parser.add_argument("--shard-map", default=WAREHOUSES[0])
     parser.add_argument("--shard-goals", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--report", type=Path, help="also write the offline floors' table here")
     args = parser.parse_args()
     if args.case:
         print(json.dumps(run_case(json.loads(args.case))))
@@ -390,6 +521,7 @@ def main() -> None:
         f"{theirs * 1000:.2f} ms, ours {ours * 1000:.2f} ms, ratio {theirs / ours:.1f}x "
         f"(max |V| difference after the same sweeps {diff:.1e})"
     )
+    rows_all = rows
     rows = [r for r in rows if r.get("connectivity", 4) == 4]  # growth fits: the paper's model
     ten = [r for r in rows if "cold_s" in r and r["goals"] == 10 and r["map"] != "paper"]
     if len(ten) >= 2:
@@ -404,12 +536,32 @@ def main() -> None:
         goals = ", ".join(str(r["goals"]) for r in by_goals)
         print(f"cold build ~ goals^{k:.2f} on {WAREHOUSES[0]} (goals {goals})")
     print_shards(shard_speedup(WAREHOUSES[0], 10, 1 if args.quick else 3))
+    extra = {"cache-hit": cache_hit_s()}
     print(f"cache hit through aislesight policy build, {WAREHOUSES[0]}, 10 goals: "
-          f"{cache_hit_s():.2f} s (median of 5)")  # fmt: skip
+          f"{extra['cache-hit']:.2f} s (median of 5)")  # fmt: skip
     if not args.no_rebuild:  # a rack moved on the running system, end to end
         sys.stdout.flush()
         rebuild = [sys.executable, str(ROOT / "bench" / "layout_rebuild.py")]
-        subprocess.run(rebuild + (["--repeats", "1"] if args.quick else []), check=False)
+        res = subprocess.run(
+            rebuild + (["--repeats", "1"] if args.quick else []),
+            check=False,
+            capture_output=True,
+            text=True,
+        )
+        print(res.stdout, end="")
+        print(res.stderr, end="", file=sys.stderr)
+        extra.update(rebuild_medians(res.stdout))
+    if args.report is not None:
+        load = os.getloadavg()
+        note = (
+            f"Run {time.strftime('%Y-%m-%d %H:%M', time.localtime())} on {os.cpu_count()} "
+            f"cores, load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 "
+            "minutes) when the run ended"
+            + (" (`--quick`: the largest map is not built)." if args.quick else ".")
+        )
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(floors_report(rows_all, extra, note))
+        print(f"floors written to {args.report}")
 
 
 if __name__ == "__main__":

@@ -61,11 +61,8 @@ def path_summaries(
         reach2 = reach * reach
     batches = [src] if progress is None else np.array_split(src, min(src.size, _BATCHES))
     conn = params.connectivity
-    (rows, cols), nbr, step = (
-        kernels.blocked_prefixes(layout.free),
-        np.ascontiguousarray(move_table(layout, conn)),
-        move_lengths(conn),
-    )
+    index = np.ascontiguousarray(layout.cell_index, dtype=np.int64)
+    nbr, step = np.ascontiguousarray(move_table(layout, conn)), move_lengths(conn)
     dist = np.ascontiguousarray(distance_fields(layout, conn), dtype=np.float64)
     succ = kernels.successor_moves(dist, nbr, step)  # once, whatever the batches
     todo_c = np.ascontiguousarray(mask)
@@ -73,8 +70,7 @@ def path_summaries(
     for i, part in enumerate(batches):
         chunks = max(1, min(part.size, numba.get_num_threads() * _CHUNKS_PER_THREAD))
         kernels.summarise_all(
-            rows,
-            cols,
+            index,
             layout.cells,
             nbr,
             succ,

@@ -2,9 +2,11 @@
 
 They compute exactly what ``shared.core.visibility`` and ``shared.core.planning`` define (same
 line-of-sight rule, same field-of-view test, same tie rule, same summation order), without the
-``(C, C)`` line-of-sight matrix: each source cell's sight lines are tested on demand, one run
-of tiles per row (or column) crossed against running counts of racks, with an early exit at the
-first run holding one, and memoised for the goals that share them.
+``(C, C)`` line-of-sight matrix: each source cell's view of every cell is cast once (shadow
+casting with exact slopes, :func:`visible_masks`) and shared by its goals. Single sight lines
+(:func:`line_of_sight`, for the incremental rebuild's reuse test) are tested one run of tiles
+per row (or column) crossed against running counts of racks, with an early exit at the first
+run holding one.
 """
 
 from __future__ import annotations
@@ -100,6 +102,135 @@ def line_of_sight(rows: np.ndarray, cols: np.ndarray, x0: int, y0: int, x1: int,
     return bool(_shallow_sight(cols, y0, x0, sy, sx, ay, ax))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _cmp(an, ad, bn, bd):
+    """Sign of ``an / ad - bn / bd`` (``ad, bd > 0``), exactly."""
+    d = an * bd - bn * ad
+    return (d > 0) - (d < 0)
+
+
+@njit(cache=True, nogil=True)
+def _shadow_insert(seg, n, lon, lod, loc, hin, hid, hic):
+    """Add the slope set from ``lon / lod`` to ``hin / hid`` (ends closed where ``loc``,
+    ``hic``) to the ``n`` sorted, disjoint segments ``seg`` (rows ``lo_num, lo_den,
+    lo_closed, hi_num, hi_den, hi_closed``), merging those it meets; returns the new ``n``."""
+    k1 = 0
+    while k1 < n:  # first segment not entirely below the new one
+        c = _cmp(seg[k1, 3], seg[k1, 4], lon, lod)
+        if c > 0 or (c == 0 and (seg[k1, 5] or loc)):
+            break
+        k1 += 1
+    k2 = k1
+    while k2 < n:  # first segment entirely above it
+        c = _cmp(seg[k2, 0], seg[k2, 1], hin, hid)
+        if c > 0 or (c == 0 and not seg[k2, 2] and not hic):
+            break
+        k2 += 1
+    if k2 > k1:  # merge seg[k1:k2] into the new segment
+        c = _cmp(seg[k1, 0], seg[k1, 1], lon, lod)
+        if c < 0:
+            lon, lod, loc = seg[k1, 0], seg[k1, 1], seg[k1, 2]
+        elif c == 0:
+            loc = max(loc, seg[k1, 2])
+        c = _cmp(seg[k2 - 1, 3], seg[k2 - 1, 4], hin, hid)
+        if c > 0:
+            hin, hid, hic = seg[k2 - 1, 3], seg[k2 - 1, 4], seg[k2 - 1, 5]
+        elif c == 0:
+            hic = max(hic, seg[k2 - 1, 5])
+    shift = 1 - (k2 - k1)
+    if shift > 0:
+        for k in range(n - 1, k2 - 1, -1):
+            seg[k + shift] = seg[k]
+    elif shift < 0:
+        for k in range(k2, n):
+            seg[k + shift] = seg[k]
+    seg[k1, 0], seg[k1, 1], seg[k1, 2] = lon, lod, loc
+    seg[k1, 3], seg[k1, 4], seg[k1, 5] = hin, hid, hic
+    return n + shift
+
+
+SHADOW_SEGMENTS_PER_TILE = 2
+"""Rows of :func:`visible_masks`' scratch per tile of the grid: each segment in shadow holds
+the interval of at least one rack or one corner, so an octant never has more segments than
+twice its tiles."""
+
+
+@njit(cache=True, nogil=True)
+def visible_masks(index, fov, x0, y0, memo, seg):
+    """Every free cell's view from the free cell ``(x0, y0)``, into ``memo`` (which must hold 0
+    for every cell before the call): bit ``k`` of ``memo[v]`` is set when cell ``v`` is
+    visible with heading ``k`` (its ``fov`` bit, and the sight line clear exactly as
+    ``shared.core.visibility.line_of_sight`` says). Shadow casting, in time about the number
+    of cells visible rather than the number of cells.
+
+    ``index`` ``(H, W)`` is the layout's ``cell_index`` (``-1`` on racks), ``fov`` the
+    :func:`view_masks`, ``seg`` an ``(n, 6)`` int64 scratch array with
+    ``n >= SHADOW_SEGMENTS_PER_TILE * H * W + 8`` (the sorted disjoint slope segments in
+    shadow).
+
+    In each of the eight octants, in coordinates ``(i, j)`` with ``0 <= j <= i`` along and
+    across the octant's axis, the segment from the source to the centre of cell ``(i, j)`` has
+    slope ``j / i``; it passes through the interior of a rack tile ``(a, b)`` of an earlier
+    column (``a < i``) exactly when ``j / i`` lies in the open interval of slopes through that
+    tile, ``((2b - 1) / (2a + 1), (2b + 1) / (2a - 1))``, and never through a tile of its own or
+    a later column, nor (in this octant) one with ``b < 0`` or ``b > a``; and it passes through
+    the lattice corner ``(a + 1/2, b + 1/2)`` (``a < i``) exactly when ``j / i = (2b + 1) /
+    (2a + 1)``, the tiles beside it there being ``(a + 1, b)`` and ``(a, b + 1)``. So the
+    columns are cast in order, each cell tested against the slopes in shadow so far (open
+    intervals of racks, single slopes of corners between two racks), all in integers.
+    """
+    h, w = index.shape
+    for octant in range(8):
+        swap, sx, sy = octant >= 4, 1 - 2 * (octant & 1), 1 - 2 * ((octant >> 1) & 1)
+        if swap:
+            i_max = h - 1 - y0 if sy > 0 else y0
+            j_max = w - 1 - x0 if sx > 0 else x0
+        else:
+            i_max = w - 1 - x0 if sx > 0 else x0
+            j_max = h - 1 - y0 if sy > 0 else y0
+        n = 0
+        for i in range(0, i_max + 1):
+            top = min(i, j_max)
+            if i > 0:  # the cells of column i against the shadows of columns < i
+                k = 0
+                for j in range(top + 1):
+                    while k < n:
+                        c = _cmp(seg[k, 3], seg[k, 4], j, i)
+                        if c > 0 or (c == 0 and seg[k, 5]):
+                            break
+                        k += 1
+                    if k < n:
+                        c = _cmp(seg[k, 0], seg[k, 1], j, i)
+                        if c < 0 or (c == 0 and seg[k, 2]):
+                            continue
+                    x, y = (x0 + sx * j, y0 + sy * i) if swap else (x0 + sx * i, y0 + sy * j)
+                    v = index[y, x]
+                    if v >= 0:
+                        memo[v] = fov[y - y0 + h - 1, x - x0 + w - 1]
+                for b in range(top + 1):  # racks of column i
+                    x, y = (x0 + sx * b, y0 + sy * i) if swap else (x0 + sx * i, y0 + sy * b)
+                    if index[y, x] < 0:
+                        n = _shadow_insert(seg, n, 2 * b - 1, 2 * i + 1, 0, 2 * b + 1, 2 * i - 1, 0)
+            if i < i_max:  # corners between columns i and i + 1
+                for b in range(min(top, j_max - 1) + 1):
+                    xa, ya = (
+                        (x0 + sx * b, y0 + sy * (i + 1))
+                        if swap
+                        else (x0 + sx * (i + 1), y0 + sy * b)
+                    )
+                    xb, yb = (
+                        (x0 + sx * (b + 1), y0 + sy * i)
+                        if swap
+                        else (x0 + sx * i, y0 + sy * (b + 1))
+                    )
+                    if index[ya, xa] < 0 and index[yb, xb] < 0:
+                        n = _shadow_insert(seg, n, 2 * b + 1, 2 * i + 1, 1, 2 * b + 1, 2 * i + 1, 1)
+            if n == 1:
+                c0, c1 = _cmp(seg[0, 0], seg[0, 1], 0, 1), _cmp(seg[0, 3], seg[0, 4], 1, 1)
+                if (c0 < 0 or (c0 == 0 and seg[0, 2])) and (c1 > 0 or (c1 == 0 and seg[0, 5])):
+                    break  # every slope of the octant is in shadow
+
+
 @njit(cache=True, nogil=True)
 def _in_view(dx: float, dy: float, k: int, fov_half: float, reach2: float) -> bool:
     if dx * dx + dy * dy > reach2 + ANGLE_TOL:
@@ -126,21 +257,6 @@ def view_masks(height: int, width: int, fov_half: float, reach2: float) -> np.nd
                     mask |= 1 << k
             out[dy + height - 1, dx + width - 1] = mask
     return out
-
-
-@njit(cache=True, nogil=True)
-def _view_mask(rows, cols, cells, fov, p, v, memo):
-    """Bit ``k`` set when cell ``v`` is visible from cell ``p`` with heading ``k`` (``fov``
-    from :func:`view_masks`; memoised: ``memo[v] < 0`` means not yet computed for this
-    source)."""
-    if memo[v] >= 0:
-        return memo[v]
-    x0, y0, x1, y1 = cells[p, 0], cells[p, 1], cells[v, 0], cells[v, 1]
-    mask = fov[y1 - y0 + rows.shape[0] - 1, x1 - x0 + cols.shape[0] - 1]
-    if mask != 0 and not line_of_sight(rows, cols, x0, y0, x1, y1):
-        mask = 0
-    memo[v] = mask
-    return mask
 
 
 @njit(cache=True, nogil=True)
@@ -305,8 +421,6 @@ def regions_unchanged(
 @njit(cache=True, nogil=True)
 def _summarise_source(
     p,
-    rows,
-    cols,
     cells,
     nbr,
     succ,
@@ -324,17 +438,25 @@ def _summarise_source(
     best,
     choice,
     chain,
+    index,
+    seg,
 ):
-    memo[:] = -1
-    stamp[:] = -1
     n_moves = nbr.shape[1]
     succ_a = np.empty(n_moves, np.int64)
     succ_pos = np.empty(n_moves, np.int64)
     succ_mask = np.empty(n_moves, np.int64)
-    for g in range(dist.shape[0]):
+    n_goals = dist.shape[0]
+    cast = False
+    for g in range(n_goals):
         if not todo[g, p] or dist[g, p] <= 0.0:
             continue
-        n, x_lo, x_hi, y_lo, y_hi = _region(p, g, succ, nbr, cells, queue, stamp, pos, g)
+        if not cast:  # the source's view of every cell, once for all its goals
+            memo[:] = 0
+            visible_masks(index, fov, cells[p, 0], cells[p, 1], memo, seg)
+            cast = True
+        # a tag of its own per (source, goal): the stamps never need clearing
+        tag = p * n_goals + g
+        n, x_lo, x_hi, y_lo, y_hi = _region(p, g, succ, nbr, cells, queue, stamp, pos, tag)
         box[g, p, 0] = x_lo
         box[g, p, 1] = x_hi
         box[g, p, 2] = y_lo
@@ -344,11 +466,7 @@ def _summarise_source(
         # to any sum, so the programme and the paths stop there.
         last = 0
         for i in range(n - 1, 0, -1):
-            u = queue[i]
-            m = memo[u]  # the memo's test first: most of these cells were seen already
-            if m < 0:
-                m = _view_mask(rows, cols, cells, fov, p, u, memo)
-            if m != 0:
+            if memo[queue[i]] != 0:
                 last = i
                 break
         # Likewise per heading: until a successor visible with heading k has been met, every
@@ -367,10 +485,7 @@ def _summarise_source(
                         succ_mask[n_succ] = 0
                     else:
                         succ_pos[n_succ] = pos[v]
-                        m = memo[v]
-                        if m < 0:
-                            m = _view_mask(rows, cols, cells, fov, p, v, memo)
-                        succ_mask[n_succ] = m
+                        succ_mask[n_succ] = memo[v]
                     seen_k |= succ_mask[n_succ]
                     n_succ += 1
             for k in range(8):
@@ -406,7 +521,7 @@ def _summarise_source(
             seen = 0
             for i in range(m - 1, -1, -1):
                 v = chain[i]
-                if (memo[v] >> k) & 1:  # every cell of the chain was looked up above
+                if (memo[v] >> k) & 1:
                     dx = float(cells[v, 0] - cells[p, 0])
                     dy = float(cells[v, 1] - cells[p, 1])
                     r = math.hypot(dx, dy)
@@ -423,15 +538,17 @@ def _summarise_source(
 
 @njit(cache=True, parallel=True)
 def summarise_all(
-    rows, cols, cells, nbr, succ, dist, sources, fov, count, ssin, scos, box, todo, chunks
+    index, cells, nbr, succ, dist, sources, fov, count, ssin, scos, box, todo, chunks
 ):
     """Fill ``count``/``ssin``/``scos`` ``(G, S)`` for the states of the ``sources`` cells and
     the goals where ``todo[g, cell]``; ``box[g, cell]`` receives the bounding box
     ``(x_lo, x_hi, y_lo, y_hi)`` of the source and its shortest-path region.
 
-    ``rows, cols`` are :func:`blocked_prefixes` of the grid, ``fov`` its :func:`view_masks`,
-    ``nbr`` ``(C, M)`` the move table (4 or 8 moves), ``dist`` ``(G, C)`` float the distance
-    fields of ``shared.core.planning`` and ``succ`` their :func:`successor_moves`.
+    ``index`` ``(H, W)`` is the layout's ``cell_index`` (``-1`` on racks), ``fov`` the grid's
+    :func:`view_masks`, ``nbr`` ``(C, M)`` the move table (4 or 8 moves), ``dist`` ``(G, C)``
+    float the distance fields of ``shared.core.planning`` and ``succ`` their
+    :func:`successor_moves`. Each source's view of every cell comes from one
+    :func:`visible_masks` cast, shared by its goals.
 
     Sources are dealt round-robin into ``chunks`` work items processed in parallel, each with
     its own scratch buffers (neighbouring sources have regions of like size, so dealing them
@@ -439,19 +556,19 @@ def summarise_all(
     """
     n_cells = cells.shape[0]
     n_src = sources.shape[0]
+    h, w = index.shape
     for c in prange(chunks):
         memo = np.empty(n_cells, np.int16)
         queue = np.empty(n_cells, np.int64)
-        stamp = np.empty(n_cells, np.int64)
+        stamp = np.full(n_cells, -1, np.int64)
         pos = np.empty(n_cells, np.int64)
         best = np.empty((n_cells, 8), np.int32)
         choice = np.empty((n_cells, 8), np.int8)
         chain = np.empty(n_cells, np.int64)
+        seg = np.empty((SHADOW_SEGMENTS_PER_TILE * h * w + 8, 6), np.int64)
         for i in range(c, n_src, chunks):  # interleaved: neighbouring sources cost alike
             _summarise_source(
                 sources[i],
-                rows,
-                cols,
                 cells,
                 nbr,
                 succ,
@@ -469,6 +586,8 @@ def summarise_all(
                 best,
                 choice,
                 chain,
+                index,
+                seg,
             )
 
 

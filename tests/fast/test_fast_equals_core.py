@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shared.core.layout import Layout
+from shared.core.layout import Goal, Layout
 from shared.core.params import ModelParams
 from shared.core.planning import summarise_paths
 from shared.core.policy import build_policy
@@ -136,3 +136,52 @@ def test_path_summaries_equal_core_on_a_block_warehouse(
     _assert_summaries_equal_core(
         lay, ModelParams(fov_deg=fov, vision_range_m=reach, connectivity=conn)
     )
+
+
+def _assert_cast_equals_core(free: np.ndarray, fov_deg: float, reach: float | None) -> None:
+    """Every source's shadow cast gives every cell's field-of-view mask exactly when the core's
+    sight line is clear (and 0 otherwise)."""
+    from shared.core.visibility import ANGLE_TOL, angle_diff, heading_angle
+    from shared.fast.kernels import SHADOW_SEGMENTS_PER_TILE, view_masks, visible_masks
+
+    h, w = free.shape
+    ys, xs = np.nonzero(free)
+    lay = Layout(name="cast", free=free, goals=(Goal("g", (int(xs[0]), int(ys[0]))),))
+    reach2 = np.inf if reach is None else reach * reach
+    fov = view_masks(h, w, np.radians(fov_deg) / 2.0, reach2)
+    seg = np.zeros((SHADOW_SEGMENTS_PER_TILE * h * w + 8, 6), np.int64)
+    cells = lay.cells.tolist()
+    for p, (x0, y0) in enumerate(cells):
+        memo = np.zeros(len(cells), np.int16)
+        visible_masks(np.asarray(lay.cell_index, np.int64), fov, x0, y0, memo, seg)
+        for v, (x1, y1) in enumerate(cells):
+            want = 0
+            if v != p and line_of_sight(free, x0, y0, x1, y1):
+                bearing = np.arctan2(y1 - y0, x1 - x0)
+                for k in range(8):
+                    ok = (
+                        angle_diff(bearing, heading_angle(k)) <= np.radians(fov_deg) / 2 + ANGLE_TOL
+                    )
+                    near = (x1 - x0) ** 2 + (y1 - y0) ** 2 <= reach2 + ANGLE_TOL
+                    want |= int(ok and near) << k
+            assert memo[v] == want, ((x0, y0), (x1, y1), memo[v], want)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    small_layouts(max_w=9, max_h=8, max_goals=1),
+    st.sampled_from([60.0, 120.0, 360.0]),
+    st.sampled_from([None, 2.5]),
+)
+def test_the_shadow_cast_equals_core_sight_lines(
+    lay: Layout, fov: float, reach: float | None
+) -> None:
+    _assert_cast_equals_core(np.asarray(lay.free), fov, reach)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_shadow_cast_equals_core_on_long_sight_lines(seed: int) -> None:
+    """Wide grids with few racks: many separate shadows, many corners between two racks."""
+    rng = np.random.default_rng(seed)
+    free = rng.random((13, 29)) > (0.03 + 0.06 * seed)
+    _assert_cast_equals_core(free, 360.0, None)

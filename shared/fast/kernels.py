@@ -442,9 +442,6 @@ def _summarise_source(
     seg,
 ):
     n_moves = nbr.shape[1]
-    succ_a = np.empty(n_moves, np.int64)
-    succ_pos = np.empty(n_moves, np.int64)
-    succ_mask = np.empty(n_moves, np.int64)
     n_goals = dist.shape[0]
     cast = False
     for g in range(n_goals):
@@ -469,41 +466,39 @@ def _summarise_source(
             if memo[queue[i]] != 0:
                 last = i
                 break
-        # Likewise per heading: until a successor visible with heading k has been met, every
-        # count of k is 0 and its choice is the first successor (the tie rule).
-        seen_k = 0
+        # The programme, backwards through the queue: for each heading at once (eight lanes),
+        # the successor with the most cells visible downstream, the first of equals (the tie
+        # rule). Cells after ``last`` add nothing: their masks and counts are 0.
         for i in range(last, -1, -1):
             u = queue[i]
-            n_succ = 0
             bits = succ[g, u]
+            first = True
             for a in range(n_moves):
-                if (bits >> a) & 1:
-                    v = nbr[u, a]
-                    succ_a[n_succ] = a
-                    if pos[v] > last:
-                        succ_pos[n_succ] = -1
-                        succ_mask[n_succ] = 0
-                    else:
-                        succ_pos[n_succ] = pos[v]
-                        succ_mask[n_succ] = memo[v]
-                    seen_k |= succ_mask[n_succ]
-                    n_succ += 1
-            for k in range(8):
-                if not (seen_k >> k) & 1:
-                    best[i, k] = 0
-                    choice[i, k] = succ_a[0] if n_succ > 0 else -1
+                if not (bits >> a) & 1:
                     continue
-                top = -1
-                pick = -1
-                for j in range(n_succ):
-                    c = (succ_mask[j] >> k) & 1
-                    if succ_pos[j] >= 0:
-                        c += best[succ_pos[j], k]
-                    if c > top:
-                        top = c
-                        pick = succ_a[j]
-                best[i, k] = 0 if pick < 0 else top
-                choice[i, k] = pick
+                pv = pos[nbr[u, a]]
+                if first:
+                    first = False
+                    if pv > last:
+                        for k in range(8):
+                            best[i, k] = 0
+                            choice[i, k] = a
+                    else:
+                        m = memo[nbr[u, a]]
+                        for k in range(8):
+                            best[i, k] = ((m >> k) & 1) + best[pv, k]
+                            choice[i, k] = a
+                elif pv <= last:  # a later successor beyond ``last`` (count 0) never wins
+                    m = memo[nbr[u, a]]
+                    for k in range(8):
+                        c = ((m >> k) & 1) + best[pv, k]
+                        if c > best[i, k]:
+                            best[i, k] = c
+                            choice[i, k] = a
+            if first:  # no successor: the goal
+                for k in range(8):
+                    best[i, k] = 0
+                    choice[i, k] = -1
         for k in range(8):
             if best[0, k] == 0:  # nothing visible on the chosen path: the sums stay 0
                 count[g, 8 * p + k] = 0

@@ -156,7 +156,7 @@ twice its tiles."""
 
 
 @njit(cache=True, nogil=True)
-def visible_masks(index, fov, x0, y0, memo, seg):
+def visible_masks(index, fov, x0, y0, memo, seg, spans):
     """Every free cell's view from the free cell ``(x0, y0)``, into ``memo`` (which must hold 0
     for every cell before the call): bit ``k`` of ``memo[v]`` is set when cell ``v`` is
     visible with heading ``k`` (its ``fov`` bit, and the sight line clear exactly as
@@ -166,7 +166,7 @@ def visible_masks(index, fov, x0, y0, memo, seg):
     ``index`` ``(H, W)`` is the layout's ``cell_index`` (``-1`` on racks), ``fov`` the
     :func:`view_masks`, ``seg`` an ``(n, 6)`` int64 scratch array with
     ``n >= SHADOW_SEGMENTS_PER_TILE * H * W + 8`` (the sorted disjoint slope segments in
-    shadow).
+    shadow) and ``spans`` an ``(n, 2)`` one (the rows of a column still to look at).
 
     In each of the eight octants, in coordinates ``(i, j)`` with ``0 <= j <= i`` along and
     across the octant's axis, the segment from the source to the centre of cell ``(i, j)`` has
@@ -191,40 +191,59 @@ def visible_masks(index, fov, x0, y0, memo, seg):
         n = 0
         for i in range(0, i_max + 1):
             top = min(i, j_max)
+            # The rows of column i whose slopes are not all in shadow yet, widened by one row
+            # each side (a rack or corner there may still reach into a gap): ``spans``. The
+            # other rows hold no visible cell, and their racks and corners add no shadow.
+            n_sp, prev = 0, -1
+            for k in range(n + 1):
+                lo = 0 if k == 0 else (seg[k - 1, 3] * i) // seg[k - 1, 4] - 1
+                hi = top if k == n else -((-seg[k, 0] * i) // seg[k, 1]) + 1
+                lo, hi = max(lo, prev + 1), min(hi, top)
+                if lo <= hi:
+                    spans[n_sp, 0], spans[n_sp, 1] = lo, hi
+                    n_sp += 1
+                    prev = hi
             if i > 0:  # the cells of column i against the shadows of columns < i
                 k = 0
-                for j in range(top + 1):
-                    while k < n:
-                        c = _cmp(seg[k, 3], seg[k, 4], j, i)
-                        if c > 0 or (c == 0 and seg[k, 5]):
-                            break
-                        k += 1
-                    if k < n:
-                        c = _cmp(seg[k, 0], seg[k, 1], j, i)
-                        if c < 0 or (c == 0 and seg[k, 2]):
-                            continue
-                    x, y = (x0 + sx * j, y0 + sy * i) if swap else (x0 + sx * i, y0 + sy * j)
-                    v = index[y, x]
-                    if v >= 0:
-                        memo[v] = fov[y - y0 + h - 1, x - x0 + w - 1]
-                for b in range(top + 1):  # racks of column i
-                    x, y = (x0 + sx * b, y0 + sy * i) if swap else (x0 + sx * i, y0 + sy * b)
-                    if index[y, x] < 0:
-                        n = _shadow_insert(seg, n, 2 * b - 1, 2 * i + 1, 0, 2 * b + 1, 2 * i - 1, 0)
+                for q in range(n_sp):
+                    for j in range(spans[q, 0], spans[q, 1] + 1):
+                        while k < n:
+                            c = _cmp(seg[k, 3], seg[k, 4], j, i)
+                            if c > 0 or (c == 0 and seg[k, 5]):
+                                break
+                            k += 1
+                        if k < n:
+                            c = _cmp(seg[k, 0], seg[k, 1], j, i)
+                            if c < 0 or (c == 0 and seg[k, 2]):
+                                continue
+                        x, y = (x0 + sx * j, y0 + sy * i) if swap else (x0 + sx * i, y0 + sy * j)
+                        v = index[y, x]
+                        if v >= 0:
+                            memo[v] = fov[y - y0 + h - 1, x - x0 + w - 1]
+                for q in range(n_sp):  # racks of column i
+                    for b in range(spans[q, 0], spans[q, 1] + 1):
+                        x, y = (x0 + sx * b, y0 + sy * i) if swap else (x0 + sx * i, y0 + sy * b)
+                        if index[y, x] < 0:
+                            n = _shadow_insert(
+                                seg, n, 2 * b - 1, 2 * i + 1, 0, 2 * b + 1, 2 * i - 1, 0
+                            )
             if i < i_max:  # corners between columns i and i + 1
-                for b in range(min(top, j_max - 1) + 1):
-                    xa, ya = (
-                        (x0 + sx * b, y0 + sy * (i + 1))
-                        if swap
-                        else (x0 + sx * (i + 1), y0 + sy * b)
-                    )
-                    xb, yb = (
-                        (x0 + sx * (b + 1), y0 + sy * i)
-                        if swap
-                        else (x0 + sx * i, y0 + sy * (b + 1))
-                    )
-                    if index[ya, xa] < 0 and index[yb, xb] < 0:
-                        n = _shadow_insert(seg, n, 2 * b + 1, 2 * i + 1, 1, 2 * b + 1, 2 * i + 1, 1)
+                for q in range(n_sp):
+                    for b in range(spans[q, 0], min(spans[q, 1], j_max - 1) + 1):
+                        xa, ya = (
+                            (x0 + sx * b, y0 + sy * (i + 1))
+                            if swap
+                            else (x0 + sx * (i + 1), y0 + sy * b)
+                        )
+                        xb, yb = (
+                            (x0 + sx * (b + 1), y0 + sy * i)
+                            if swap
+                            else (x0 + sx * i, y0 + sy * (b + 1))
+                        )
+                        if index[ya, xa] < 0 and index[yb, xb] < 0:
+                            n = _shadow_insert(
+                                seg, n, 2 * b + 1, 2 * i + 1, 1, 2 * b + 1, 2 * i + 1, 1
+                            )
             if n == 1:
                 c0, c1 = _cmp(seg[0, 0], seg[0, 1], 0, 1), _cmp(seg[0, 3], seg[0, 4], 1, 1)
                 if (c0 < 0 or (c0 == 0 and seg[0, 2])) and (c1 > 0 or (c1 == 0 and seg[0, 5])):
@@ -440,6 +459,7 @@ def _summarise_source(
     chain,
     index,
     seg,
+    spans,
 ):
     n_moves = nbr.shape[1]
     n_goals = dist.shape[0]
@@ -449,7 +469,7 @@ def _summarise_source(
             continue
         if not cast:  # the source's view of every cell, once for all its goals
             memo[:] = 0
-            visible_masks(index, fov, cells[p, 0], cells[p, 1], memo, seg)
+            visible_masks(index, fov, cells[p, 0], cells[p, 1], memo, seg, spans)
             cast = True
         # a tag of its own per (source, goal): the stamps never need clearing
         tag = p * n_goals + g
@@ -561,6 +581,7 @@ def summarise_all(
         choice = np.empty((n_cells, 8), np.int8)
         chain = np.empty(n_cells, np.int64)
         seg = np.empty((SHADOW_SEGMENTS_PER_TILE * h * w + 8, 6), np.int64)
+        spans = np.empty((seg.shape[0] + 1, 2), np.int64)
         for i in range(c, n_src, chunks):  # interleaved: neighbouring sources cost alike
             _summarise_source(
                 sources[i],
@@ -583,6 +604,7 @@ def summarise_all(
                 chain,
                 index,
                 seg,
+                spans,
             )
 
 

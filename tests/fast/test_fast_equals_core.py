@@ -150,10 +150,11 @@ def _assert_cast_equals_core(free: np.ndarray, fov_deg: float, reach: float | No
     reach2 = np.inf if reach is None else reach * reach
     fov = view_masks(h, w, np.radians(fov_deg) / 2.0, reach2)
     seg = np.zeros((SHADOW_SEGMENTS_PER_TILE * h * w + 8, 6), np.int64)
+    spans = np.zeros((seg.shape[0] + 1, 2), np.int64)
     cells = lay.cells.tolist()
     for p, (x0, y0) in enumerate(cells):
         memo = np.zeros(len(cells), np.int16)
-        visible_masks(np.asarray(lay.cell_index, np.int64), fov, x0, y0, memo, seg)
+        visible_masks(np.asarray(lay.cell_index, np.int64), fov, x0, y0, memo, seg, spans)
         for v, (x1, y1) in enumerate(cells):
             want = 0
             if v != p and line_of_sight(free, x0, y0, x1, y1):

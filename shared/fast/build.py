@@ -65,24 +65,15 @@ def path_summaries(
     nbr, step = np.ascontiguousarray(move_table(layout, conn)), move_lengths(conn)
     dist = np.ascontiguousarray(distance_fields(layout, conn), dtype=np.float64)
     succ = kernels.successor_moves(dist, nbr, step)  # once, whatever the batches
+    cells = np.ascontiguousarray(layout.cells, dtype=np.int64)
+    moves, regions = kernels.moves_and_boxes(dist, succ, nbr, cells)
+    box[:] = np.where((mask & (dist > 0.0))[:, :, None], regions, 0)
     todo_c = np.ascontiguousarray(mask)
     fov = kernels.view_masks(layout.height, layout.width, params.fov_rad / 2.0, reach2)
     for i, part in enumerate(batches):
         chunks = max(1, min(part.size, numba.get_num_threads() * _CHUNKS_PER_THREAD))
         kernels.summarise_all(
-            index,
-            layout.cells,
-            nbr,
-            succ,
-            dist,
-            part,
-            fov,
-            count,
-            ssin,
-            scos,
-            box,
-            todo_c,
-            chunks,
+            index, cells, nbr, succ, dist, moves, part, fov, count, ssin, scos, todo_c, chunks
         )
         if progress is not None:
             progress("vision-biased paths", (i + 1) / len(batches))

@@ -156,7 +156,7 @@ twice its tiles."""
 
 
 @njit(cache=True, nogil=True)
-def visible_masks(index, fov, x0, y0, memo, seg, spans):
+def visible_masks(index, fov, x0, y0, memo, seg, spans, seen):
     """Every free cell's view from the free cell ``(x0, y0)``, into ``memo`` (which must hold 0
     for every cell before the call): bit ``k`` of ``memo[v]`` is set when cell ``v`` is
     visible with heading ``k`` (its ``fov`` bit, and the sight line clear exactly as
@@ -167,6 +167,9 @@ def visible_masks(index, fov, x0, y0, memo, seg, spans):
     :func:`view_masks`, ``seg`` an ``(n, 6)`` int64 scratch array with
     ``n >= SHADOW_SEGMENTS_PER_TILE * H * W + 8`` (the sorted disjoint slope segments in
     shadow) and ``spans`` an ``(n, 2)`` one (the rows of a column still to look at).
+
+    Returns the number of cells with a non-zero mask, listed (each once) at the start of
+    ``seen`` ``(C,)``.
 
     In each of the eight octants, in coordinates ``(i, j)`` with ``0 <= j <= i`` along and
     across the octant's axis, the segment from the source to the centre of cell ``(i, j)`` has
@@ -180,6 +183,7 @@ def visible_masks(index, fov, x0, y0, memo, seg, spans):
     intervals of racks, single slopes of corners between two racks), all in integers.
     """
     h, w = index.shape
+    n_seen = 0
     for octant in range(8):
         swap, sx, sy = octant >= 4, 1 - 2 * (octant & 1), 1 - 2 * ((octant >> 1) & 1)
         if swap:
@@ -218,8 +222,12 @@ def visible_masks(index, fov, x0, y0, memo, seg, spans):
                                 continue
                         x, y = (x0 + sx * j, y0 + sy * i) if swap else (x0 + sx * i, y0 + sy * j)
                         v = index[y, x]
-                        if v >= 0:
-                            memo[v] = fov[y - y0 + h - 1, x - x0 + w - 1]
+                        if v >= 0 and memo[v] == 0:  # cells on an octant's edge come twice
+                            mask = fov[y - y0 + h - 1, x - x0 + w - 1]
+                            if mask != 0:
+                                memo[v] = mask
+                                seen[n_seen] = v
+                                n_seen += 1
                 for q in range(n_sp):  # racks of column i
                     for b in range(spans[q, 0], spans[q, 1] + 1):
                         x, y = (x0 + sx * b, y0 + sy * i) if swap else (x0 + sx * i, y0 + sy * b)
@@ -248,6 +256,7 @@ def visible_masks(index, fov, x0, y0, memo, seg, spans):
                 c0, c1 = _cmp(seg[0, 0], seg[0, 1], 0, 1), _cmp(seg[0, 3], seg[0, 4], 1, 1)
                 if (c0 < 0 or (c0 == 0 and seg[0, 2])) and (c1 > 0 or (c1 == 0 and seg[0, 5])):
                     break  # every slope of the octant is in shadow
+    return n_seen
 
 
 @njit(cache=True, nogil=True)
@@ -296,25 +305,63 @@ def successor_moves(dist, nbr, step):
     return out
 
 
+@njit(cache=True, parallel=True)
+def moves_and_boxes(dist, succ, nbr, cells):
+    """Per goal and cell: the number of moves of its shortest paths to the goal (every one has
+    the same) and the bounding box of its shortest-path region, from the DAG of
+    :func:`successor_moves` (a cell's region is the cell and its successors' regions).
+
+    Returns:
+        ``(moves, box)``: ``(G, C)`` int64 (``-1`` where the goal is unreachable) and
+        ``(G, C, 4)`` int64 ``(x_lo, x_hi, y_lo, y_hi)`` (0 where unreachable).
+    """
+    n_goals, n_cells = dist.shape
+    moves = np.full((n_goals, n_cells), -1, np.int64)
+    box = np.zeros((n_goals, n_cells, 4), np.int64)
+    for g in prange(n_goals):
+        for u in np.argsort(dist[g]):  # successors are strictly closer: done before
+            if dist[g, u] < 0.0:
+                continue
+            x, y = cells[u, 0], cells[u, 1]
+            box[g, u, 0] = box[g, u, 1] = x
+            box[g, u, 2] = box[g, u, 3] = y
+            moves[g, u] = 0
+            bits = succ[g, u]
+            for a in range(nbr.shape[1]):
+                if (bits >> a) & 1:
+                    v = nbr[u, a]
+                    moves[g, u] = moves[g, v] + 1
+                    box[g, u, 0] = min(box[g, u, 0], box[g, v, 0])
+                    box[g, u, 1] = max(box[g, u, 1], box[g, v, 1])
+                    box[g, u, 2] = min(box[g, u, 2], box[g, v, 2])
+                    box[g, u, 3] = max(box[g, u, 3], box[g, v, 3])
+    return moves, box
+
+
 @njit(cache=True, nogil=True)
-def _region(p, g, succ, nbr, cells, queue, stamp, pos, tag):
+def _region(p, g, succ, nbr, queue, stamp, pos, tag, moves, floor):
     """Cells on some shortest path from ``p`` to goal ``g``, in breadth-first order (every
     shortest path to a cell has the same number of moves, so the reverse order is a
     topological order of the shortest-path DAG); ``succ`` is :func:`successor_moves`.
     ``stamp`` marks the cells met with ``tag`` (it must hold no ``tag`` before the search).
 
-    Returns ``(n, x_lo, x_hi, y_lo, y_hi)``: the cells are ``queue[:n]`` (``pos`` gives each
-    one's index there), within that bounding box."""
+    With ``floor > 0``, cells ``u`` other than ``p`` with ``moves[g, u] < floor`` are not
+    expanded (``moves`` from :func:`moves_and_boxes`; with ``floor`` 0 it is not read and the
+    whole region is searched): they lie in a later breadth-first layer than every cell ``v``
+    with ``moves[g, v] >= floor``, all of which are in the queue, before them, each with its
+    successors.
+
+    Returns ``n``: the cells are ``queue[:n]`` (``pos`` gives each one's index there)."""
     n = 1
     queue[0] = p
     stamp[p] = tag
     pos[p] = 0
-    x_lo = x_hi = cells[p, 0]
-    y_lo = y_hi = cells[p, 1]
     head = 0
     while head < n:
         u = queue[head]
         head += 1
+        if floor > 0 and head > 1 and moves[g, u] < floor:
+            continue
         bits = succ[g, u]
         for a in range(nbr.shape[1]):
             if (bits >> a) & 1:
@@ -324,12 +371,7 @@ def _region(p, g, succ, nbr, cells, queue, stamp, pos, tag):
                     queue[n] = v
                     pos[v] = n
                     n += 1
-                    x, y = cells[v, 0], cells[v, 1]
-                    x_lo = min(x_lo, x)
-                    x_hi = max(x_hi, x)
-                    y_lo = min(y_lo, y)
-                    y_hi = max(y_hi, y)
-    return n, x_lo, x_hi, y_lo, y_hi
+    return n
 
 
 @njit(cache=True, nogil=True)
@@ -413,12 +455,13 @@ def regions_unchanged(
         q_old = np.empty(cells_old.shape[0], np.int64)
         m_old = np.full(cells_old.shape[0], -1, np.int64)
         p_old = np.empty(cells_old.shape[0], np.int64)
+        none = np.zeros((1, 1), np.int64)  # whole regions: no moves needed
         for i in range(c, n_pairs, chunks):  # interleaved, as in summarise_all
             gn, go, cn, co = pairs[i, 0], pairs[i, 1], pairs[i, 2], pairs[i, 3]
-            n = _region(co, go, succ_old, nbr_old, cells_old, q_old, m_old, p_old, i)[0]
+            n = _region(co, go, succ_old, nbr_old, q_old, m_old, p_old, i, none, 0)
             if _meets(q_old, n, cells_old, near):
                 continue
-            n = _region(cn, gn, succ_new, nbr_new, cells_new, q_new, m_new, p_new, i)[0]
+            n = _region(cn, gn, succ_new, nbr_new, q_new, m_new, p_new, i, none, 0)
             if _meets(q_new, n, cells_new, near):
                 continue
             sx, sy = cells_new[cn, 0], cells_new[cn, 1]
@@ -448,7 +491,7 @@ def _summarise_source(
     count,
     ssin,
     scos,
-    box,
+    moves,
     todo,
     memo,
     queue,
@@ -460,24 +503,26 @@ def _summarise_source(
     index,
     seg,
     spans,
+    seen,
 ):
     n_moves = nbr.shape[1]
     n_goals = dist.shape[0]
-    cast = False
+    n_seen = -1
     for g in range(n_goals):
         if not todo[g, p] or dist[g, p] <= 0.0:
             continue
-        if not cast:  # the source's view of every cell, once for all its goals
-            memo[:] = 0
-            visible_masks(index, fov, cells[p, 0], cells[p, 1], memo, seg, spans)
-            cast = True
+        if n_seen < 0:  # the source's view of every cell, once for all its goals
+            n_seen = visible_masks(index, fov, cells[p, 0], cells[p, 1], memo, seg, spans, seen)
+        # No cell of the region in a later layer than the visible cell nearest the goal (in
+        # moves) is visible: the search stops expanding there.
+        floor = moves[g, p] + 1
+        for q in range(n_seen):
+            m = moves[g, seen[q]]
+            if 0 <= m < floor:
+                floor = m
         # a tag of its own per (source, goal): the stamps never need clearing
         tag = p * n_goals + g
-        n, x_lo, x_hi, y_lo, y_hi = _region(p, g, succ, nbr, cells, queue, stamp, pos, tag)
-        box[g, p, 0] = x_lo
-        box[g, p, 1] = x_hi
-        box[g, p, 2] = y_lo
-        box[g, p, 3] = y_hi
+        n = _region(p, g, succ, nbr, queue, stamp, pos, tag, moves, floor)
         # Cells after the last one visible in the queue are invisible, and so is everything
         # downstream of them (later in the queue): their best count is 0 and they add nothing
         # to any sum, so the programme and the paths stop there.
@@ -533,7 +578,7 @@ def _summarise_source(
                 m += 1
             acc_s = 0.0
             acc_c = 0.0
-            seen = 0
+            n_vis = 0
             for i in range(m - 1, -1, -1):
                 v = chain[i]
                 if (memo[v] >> k) & 1:
@@ -542,28 +587,29 @@ def _summarise_source(
                     r = math.hypot(dx, dy)
                     acc_s = dy / r + acc_s
                     acc_c = dx / r + acc_c
-                    seen += 1
+                    n_vis += 1
                 else:
                     acc_s = 0.0 + acc_s
                     acc_c = 0.0 + acc_c
-            count[g, 8 * p + k] = seen
+            count[g, 8 * p + k] = n_vis
             ssin[g, 8 * p + k] = acc_s
             scos[g, 8 * p + k] = acc_c
+    for q in range(n_seen):  # the memo back to 0 for the next source
+        memo[seen[q]] = 0
 
 
 @njit(cache=True, parallel=True)
 def summarise_all(
-    index, cells, nbr, succ, dist, sources, fov, count, ssin, scos, box, todo, chunks
+    index, cells, nbr, succ, dist, moves, sources, fov, count, ssin, scos, todo, chunks
 ):
     """Fill ``count``/``ssin``/``scos`` ``(G, S)`` for the states of the ``sources`` cells and
-    the goals where ``todo[g, cell]``; ``box[g, cell]`` receives the bounding box
-    ``(x_lo, x_hi, y_lo, y_hi)`` of the source and its shortest-path region.
+    the goals where ``todo[g, cell]``.
 
     ``index`` ``(H, W)`` is the layout's ``cell_index`` (``-1`` on racks), ``fov`` the grid's
     :func:`view_masks`, ``nbr`` ``(C, M)`` the move table (4 or 8 moves), ``dist`` ``(G, C)``
-    float the distance fields of ``shared.core.planning`` and ``succ`` their
-    :func:`successor_moves`. Each source's view of every cell comes from one
-    :func:`visible_masks` cast, shared by its goals.
+    float the distance fields of ``shared.core.planning``, ``succ`` their
+    :func:`successor_moves` and ``moves`` the first result of :func:`moves_and_boxes`. Each
+    source's view of every cell comes from one :func:`visible_masks` cast, shared by its goals.
 
     Sources are dealt round-robin into ``chunks`` work items processed in parallel, each with
     its own scratch buffers (neighbouring sources have regions of like size, so dealing them
@@ -573,7 +619,8 @@ def summarise_all(
     n_src = sources.shape[0]
     h, w = index.shape
     for c in prange(chunks):
-        memo = np.empty(n_cells, np.int16)
+        memo = np.zeros(n_cells, np.int16)
+        seen = np.empty(n_cells, np.int64)
         queue = np.empty(n_cells, np.int64)
         stamp = np.full(n_cells, -1, np.int64)
         pos = np.empty(n_cells, np.int64)
@@ -593,7 +640,7 @@ def summarise_all(
                 count,
                 ssin,
                 scos,
-                box,
+                moves,
                 todo,
                 memo,
                 queue,
@@ -605,6 +652,7 @@ def summarise_all(
                 index,
                 seg,
                 spans,
+                seen,
             )
 
 

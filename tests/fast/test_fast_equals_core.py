@@ -154,7 +154,16 @@ def _assert_cast_equals_core(free: np.ndarray, fov_deg: float, reach: float | No
     cells = lay.cells.tolist()
     for p, (x0, y0) in enumerate(cells):
         memo = np.zeros(len(cells), np.int16)
-        visible_masks(np.asarray(lay.cell_index, np.int64), fov, x0, y0, memo, seg, spans)
+        visible_masks(
+            np.asarray(lay.cell_index, np.int64),
+            fov,
+            x0,
+            y0,
+            memo,
+            seg,
+            spans,
+            np.zeros(len(cells), np.int64),
+        )
         for v, (x1, y1) in enumerate(cells):
             want = 0
             if v != p and line_of_sight(free, x0, y0, x1, y1):

@@ -62,7 +62,7 @@ class Run:
         self._sweeps = sweeps
         self._r = np.ascontiguousarray(np.asarray(r, dtype=np.float64).T)
         self._held = np.ascontiguousarray(np.asarray(held, dtype=bool).T)
-        self._v = np.ascontiguousarray(np.asarray(v, dtype=np.float64).T)
+        self._v = np.asarray(v, dtype=np.float64).T.copy()  # its own: the buffers are reused
         self._out = np.empty_like(self._v)
         n_states, n_goals = self._v.shape
         n_chunks = max(1, -(-n_states // kernels.SWEEP_CHUNK))
@@ -86,5 +86,6 @@ class Run:
         return self._v.T
 
     def values(self) -> FloatArray:
-        """``(K, S)`` C-contiguous copy of the current values."""
-        return np.ascontiguousarray(self._v.T)
+        """``(K, S)`` C-contiguous copy of the current values (a copy even where the transpose
+        is contiguous already: one goal)."""
+        return self._v.T.copy()

@@ -72,3 +72,34 @@ def test_ranges_and_bad_merges() -> None:
         merge_shards(lay, params, [shards[0], shards[0], shards[1]])
     with pytest.raises(ValueError, match="outside the 5 goals"):
         build_shard(lay, params, 3, 6)
+
+
+def test_merging_leaves_the_shards_as_they_were() -> None:
+    """One-goal shards: a run must not sweep in its caller's arrays (the transpose of a
+    ``(1, S)`` array is contiguous already, so it is no copy unless one is made)."""
+    lay = layout_from_rows(ROWS, GOALS)
+    params = ModelParams()
+    shards = [build_shard(lay, params, g, g + 1) for g in range(len(GOALS))]
+    kept = [s.v.copy() for s in shards]
+    first = merge_shards(lay, params, shards)
+    for shard, v in zip(shards, kept, strict=True):
+        assert np.array_equal(shard.v, v)
+    assert_identical(merge_shards(lay, params, shards), first)
+
+
+def test_a_run_neither_sweeps_in_nor_hands_out_its_buffers() -> None:
+    from shared.fast.build import goal_orientations
+    from shared.fast.shards import _start, _sweeps
+
+    lay = layout_from_rows(ROWS, {"a": GOALS["a"]})
+    params = ModelParams()
+    r, held, v = _start(lay, params, goal_orientations(lay, params))
+    start = v.copy()
+    run = _sweeps(lay, params).start(r, v, held)
+    seen = []
+    for _ in range(3):
+        run.step()
+        seen.append(run.values())
+    assert np.array_equal(v, start)
+    assert not any(np.shares_memory(a, b) for a in seen for b in seen if a is not b)
+    assert not np.array_equal(seen[0], seen[2])

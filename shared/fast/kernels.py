@@ -149,6 +149,15 @@ def _shadow_insert(seg, n, lon, lod, loc, hin, hid, hic):
     return n + shift
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _octant_cell(swap, sx, sy, x0, y0, i, j):
+    """``(x, y)`` of octant coordinates ``(i, j)`` (``i`` along the octant's axis: ``y`` when
+    ``swap``, else ``x``; ``sx``, ``sy`` the signs) from the source ``(x0, y0)``."""
+    if swap:
+        return x0 + sx * j, y0 + sy * i
+    return x0 + sx * i, y0 + sy * j
+
+
 SHADOW_SEGMENTS_PER_TILE = 2
 """Rows of :func:`visible_masks`' scratch per tile of the grid: each segment in shadow holds
 the interval of at least one rack or one corner, so an octant never has more segments than
@@ -220,7 +229,7 @@ def visible_masks(index, fov, x0, y0, memo, seg, spans, seen):
                             c = _cmp(seg[k, 0], seg[k, 1], j, i)
                             if c < 0 or (c == 0 and seg[k, 2]):
                                 continue
-                        x, y = (x0 + sx * j, y0 + sy * i) if swap else (x0 + sx * i, y0 + sy * j)
+                        x, y = _octant_cell(swap, sx, sy, x0, y0, i, j)
                         v = index[y, x]
                         if v >= 0 and memo[v] == 0:  # cells on an octant's edge come twice
                             mask = fov[y - y0 + h - 1, x - x0 + w - 1]
@@ -230,7 +239,7 @@ def visible_masks(index, fov, x0, y0, memo, seg, spans, seen):
                                 n_seen += 1
                 for q in range(n_sp):  # racks of column i
                     for b in range(spans[q, 0], spans[q, 1] + 1):
-                        x, y = (x0 + sx * b, y0 + sy * i) if swap else (x0 + sx * i, y0 + sy * b)
+                        x, y = _octant_cell(swap, sx, sy, x0, y0, i, b)
                         if index[y, x] < 0:
                             n = _shadow_insert(
                                 seg, n, 2 * b - 1, 2 * i + 1, 0, 2 * b + 1, 2 * i - 1, 0
@@ -238,16 +247,8 @@ def visible_masks(index, fov, x0, y0, memo, seg, spans, seen):
             if i < i_max:  # corners between columns i and i + 1
                 for q in range(n_sp):
                     for b in range(spans[q, 0], min(spans[q, 1], j_max - 1) + 1):
-                        xa, ya = (
-                            (x0 + sx * b, y0 + sy * (i + 1))
-                            if swap
-                            else (x0 + sx * (i + 1), y0 + sy * b)
-                        )
-                        xb, yb = (
-                            (x0 + sx * (b + 1), y0 + sy * i)
-                            if swap
-                            else (x0 + sx * i, y0 + sy * (b + 1))
-                        )
+                        xa, ya = _octant_cell(swap, sx, sy, x0, y0, i + 1, b)
+                        xb, yb = _octant_cell(swap, sx, sy, x0, y0, i, b + 1)
                         if index[ya, xa] < 0 and index[yb, xb] < 0:
                             n = _shadow_insert(
                                 seg, n, 2 * b + 1, 2 * i + 1, 1, 2 * b + 1, 2 * i + 1, 1
@@ -541,7 +542,8 @@ def _summarise_source(
             for a in range(n_moves):
                 if not (bits >> a) & 1:
                     continue
-                pv = pos[nbr[u, a]]
+                v = nbr[u, a]
+                pv = pos[v]
                 if first:
                     first = False
                     if pv > last:
@@ -549,12 +551,12 @@ def _summarise_source(
                             best[i, k] = 0
                             choice[i, k] = a
                     else:
-                        m = memo[nbr[u, a]]
+                        m = memo[v]
                         for k in range(8):
                             best[i, k] = ((m >> k) & 1) + best[pv, k]
                             choice[i, k] = a
                 elif pv <= last:  # a later successor beyond ``last`` (count 0) never wins
-                    m = memo[nbr[u, a]]
+                    m = memo[v]
                     for k in range(8):
                         c = ((m >> k) & 1) + best[pv, k]
                         if c > best[i, k]:

@@ -19,7 +19,7 @@ from typing import Any, Protocol
 
 from services.tracker.fetcher import ActiveFound, Fetched
 from services.tracker.follow import Following
-from services.tracker.handover import newest_state, pending_poses, resume_track
+from services.tracker.handover import keep_handover, newest_state, pending_poses, resume_track
 from services.tracker.membership import Membership
 from services.tracker.outgoing import Outgoing
 from services.tracker.ownership import KEEP, WAIT, route_pose
@@ -302,7 +302,7 @@ class Tracker(Peers):
         layout, goals = self.following.layout, self.following.goals
         if layout is None or goals is None:
             return None
-        buf.handover = encode(
+        body = encode(
             TrackHandover(
                 worker_id=worker,
                 layout_id=layout,
@@ -312,7 +312,8 @@ class Tracker(Peers):
                 instance=self.settings.instance,
             )
         )
-        return buf.handover
+        keep_handover(buf, body)  # the one rule for what a buffer keeps
+        return body
 
     def release(self, worker: str, out: Out) -> None:
         """Stop tracking a worker that now belongs to another tracker: publish its state for

@@ -79,7 +79,7 @@ PROFILES: dict[str, dict[str, Any]] = {
             "course_rationality": 2.0,
             "lapse": 0.2,
             "course_keeping": 0.5,
-            "course_slack": 0.3,
+            "course_gate": "distance",
             "goal_hazard": 0.01,
         },
         "tracking": {"heading_hysteresis_deg": 20.0, "min_motion_m": 0.8},

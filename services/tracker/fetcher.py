@@ -88,6 +88,7 @@ def fetch_model(
     try:
         tables = load_tables_checked(data, key)
         model = IntentModel(loaded.layout, tables, loaded.hmm, loaded.tracking)
+        model.lookup.prepare()  # here in the fetch thread, not on the first pose's step
     except ValueError as exc:  # PolicyStoreError included: corrupt, other key, wrong shape
         raise FetchError("invalid_policy", str(exc)) from None
     return Fetched(layout_id, key, model)

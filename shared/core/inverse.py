@@ -12,14 +12,16 @@ through its likelihood under each hypothesis:
   detour then costs ``g`` at most a factor ``ε`` against ``irrational``, instead of the
   ``exp(−β ΔQ)`` of a purely Boltzmann walker, which a few side steps turn into certainty
   that the walker is aimless. Walkers also keep their course while it still leads to their
-  goal: when the move along the heading ``θ_k`` of ``s`` (the *course move* ``c(s)``) is
-  available and within ``τ`` (value units) of the best available move under ``g``, the walker
-  takes it with probability ``ρ`` and otherwise chooses as above:
+  goal: when the move along the heading ``θ_k`` of ``s`` (the *course move* ``c(s)``) still
+  gains for ``g``, the walker takes it with probability ``ρ`` and otherwise chooses as above:
   ``P(a | s, g) = (1 − ε) [ρ_g(s) [a = c(s)] + (1 − ρ_g(s)) Boltzmann] + ε / |available(s)|``,
   ``ρ_g(s) = ρ`` where the course still gains for ``g``, else 0 (``ρ = 0``: no course
-  keeping). So a straight run is evidence only for which goals it still leads to, not for the
-  goals with a single best move over those with several, and a change of direction is the
-  evidence it is for a walker who keeps its course;
+  keeping). "Still gains" is decided by ``course_gate``: within ``τ`` of the best move's value
+  (``"value"``), or a first move of a shortest path to ``g`` (``"distance"``: the rule of a
+  walker who keeps walking straight while that still brings him closer, whatever the vision
+  bias of the tables). So a straight run is evidence only for which goals it still leads
+  to, not for the goals with a single best move over those with several, and a change of
+  direction is the evidence it is for a walker who keeps its course;
 * ``unknown``: heading for a place that is not in the list, so the tables say nothing about it;
   such a walker keeps its course: ``P(a | s, unknown) ∝ exp(κ · cos(φ_a − θ_k))`` over the
   available actions, ``φ_a`` the direction of move ``a`` and ``θ_k`` the heading of ``s``; turns
@@ -45,8 +47,9 @@ import numpy.typing as npt
 
 from shared.core.actions import Action, move_deltas
 from shared.core.hmm import HmmStep
-from shared.core.layout import Layout
+from shared.core.layout import N_HEADINGS, Layout
 from shared.core.params import HmmParams
+from shared.core.planning import distance_fields, successor_table
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -107,6 +110,31 @@ def keeps_course_table(q: FloatArray, available: BoolArray, slack: float) -> Boo
     has[has] = available[np.flatnonzero(has), course[has]]
     q_course = np.take_along_axis(q, np.maximum(course, 0)[None, :, None], axis=2)[:, :, 0]
     out: BoolArray = has[None] & (q_course >= best - slack)
+    return out
+
+
+def gains_course_table(layout: Layout, n_actions: int) -> BoolArray:
+    """``(G, S)`` bool: the course move of each state (:func:`course_actions` of its heading)
+    is the first move of a shortest path to goal ``g``: its target cell is free (a diagonal
+    cuts no corner) and closer to ``g`` by exactly the move's length
+    (:func:`~shared.core.planning.successor_table` of the layout's distance fields: 4-connected
+    steps, or octile cells when ``n_actions`` has the diagonal moves). False on the goal's own
+    cell and where ``g`` cannot be reached.
+    """
+    conn = 8 if n_actions > 7 else 4
+    column = np.full(n_actions, -1, dtype=np.int64)  # action -> its move-table column
+    for i, (action, _) in enumerate(move_deltas(conn)):
+        column[int(action)] = i
+    n_states = layout.n_states
+    course = course_actions(n_actions)[np.arange(n_states) % N_HEADINGS]  # (S,)
+    col = np.where(course >= 0, column[np.maximum(course, 0)], -1)
+    has = col >= 0
+    cell = np.arange(n_states) // N_HEADINGS
+    dist = distance_fields(layout, conn)
+    out: BoolArray = np.zeros((len(layout.goals), n_states), dtype=bool)
+    for g in range(len(layout.goals)):
+        closer = successor_table(layout, dist[g], conn)  # (C, M), -1: not closer
+        out[g] = has & (closer[cell, np.maximum(col, 0)] >= 0)
     return out
 
 
@@ -184,8 +212,9 @@ class PlanningTables:
         log_z: ``(G, S)`` :func:`log_normalisers` for ``rationality``.
         log_z_turn: ``(G, S)`` the same for ``turn_rationality``.
         course: ``(S,)`` int, the course move of each state (``-1``: none).
-        keep: ``(G, S)`` ``ρ_g(s)`` (``course_keeping`` where :func:`keeps_course_table`);
-            ``None`` without course keeping.
+        keep: ``(G, S)`` ``ρ_g(s)`` (``course_keeping`` where :func:`keeps_course_table`,
+            or :func:`gains_course_table` with ``course_gate`` ``"distance"``); ``None``
+            without course keeping.
     """
 
     n_available: npt.NDArray[np.int64]
@@ -201,7 +230,11 @@ def planning_tables(layout: Layout, q: FloatArray, n_actions: int, p: HmmParams)
     avail = available_table(layout, n_actions)
     keep = None
     if p.course_keeping > 0.0:
-        keep = p.course_keeping * keeps_course_table(q, avail, p.course_slack).astype(np.float64)
+        if p.course_gate == "distance":
+            gains = gains_course_table(layout, n_actions)
+        else:
+            gains = keeps_course_table(q, avail, p.course_slack)
+        keep = p.course_keeping * gains.astype(np.float64)
     return PlanningTables(
         n_available=avail.sum(axis=1),
         unknown=unknown_table(avail, p.course_rationality),

@@ -95,6 +95,13 @@ class StepLookup:
                 memo[key] = obs
         return obs
 
+    def prepare(self) -> None:
+        """Build now what the first step would otherwise build: the planning mode's per-state
+        tables (:func:`~shared.core.inverse.planning_tables`; nothing in the other modes). A
+        service calls it where it loads a model, off its serving loop."""
+        if self._hmm.inference == "planning":
+            self._planning  # noqa: B018 - a cached property: computed once, here
+
     @cached_property
     def _planning(self) -> PlanningTables:
         """The planning mode's per-state tables, built on first use."""

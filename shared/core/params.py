@@ -72,6 +72,7 @@ class ModelParams:
 
 
 INFERENCES = ("viterbi", "forward", "planning")
+COURSE_GATES = ("value", "distance")
 """The named inference modes of :class:`HmmParams` (``"viterbi"``: the paper)."""
 
 
@@ -121,10 +122,16 @@ class HmmParams:
             goal sometimes steps aside; 0: purely Boltzmann-rational).
         course_keeping: ``"planning"`` only: ``ρ`` in ``[0, 1)``, the probability that a
             walker heading for a goal keeps its course (the move along its heading) where that
-            move still leads to the goal (within ``course_slack`` of the best move's value);
-            0: no course keeping (:mod:`shared.core.inverse`).
-        course_slack: ``"planning"`` only: ``τ`` (>= 0, value units of the tables): how far
-            below the best move's value the course move may be and still lead to the goal.
+            move still leads to the goal (``course_gate``); 0: no course keeping
+            (:mod:`shared.core.inverse`).
+        course_gate: ``"planning"`` only: when the course move still leads to the goal.
+            ``"value"``: its value is within ``course_slack`` of the best move's;
+            ``"distance"``: it is the first move of a shortest path to the goal (the target
+            cell is closer by exactly the move's length: 4-connected steps, or octile cells
+            with connectivity 8), whatever the vision bias of the tables.
+        course_slack: ``"planning"`` only, with ``course_gate`` ``"value"``: ``τ`` (>= 0,
+            value units of the tables): how far below the best move's value the course move
+            may be and still lead to the goal.
         goal_hazard: ``"planning"`` only: per-step probability ``h`` that the hidden state is
             redrawn from the reset distribution (a change of goal, of mind, of behaviour).
         prior_unknown: ``"planning"`` only: mass of ``unknown`` in the reset distribution
@@ -154,6 +161,7 @@ class HmmParams:
     course_rationality: float = 2.0
     lapse: float = 0.0
     course_keeping: float = 0.0
+    course_gate: str = field(default="value", metadata={"choices": COURSE_GATES})
     course_slack: float = 0.5
     goal_hazard: float = 0.02
     prior_unknown: float = 0.1
@@ -174,6 +182,8 @@ class HmmParams:
             raise ValueError(f"rationality must be positive, got {self.rationality}")
         if not (self.turn_rationality >= 0.0 and self.course_rationality >= 0.0):
             raise ValueError("turn_rationality and course_rationality must be >= 0")
+        if self.course_gate not in COURSE_GATES:
+            raise ValueError(f"course_gate must be one of {COURSE_GATES}, got {self.course_gate!r}")
         if not 0.0 <= self.lapse < 1.0:
             raise ValueError(f"lapse must be in [0, 1), got {self.lapse}")
         if not (0.0 <= self.course_keeping < 1.0 and self.course_slack >= 0.0):

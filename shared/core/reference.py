@@ -414,6 +414,22 @@ def _ahead(k: int, usable: list[str]) -> str | None:
     return None
 
 
+def _leads_closer(layout: Layout, g: int, cell: Cell, move: str, n_actions: int) -> bool:
+    """The move from ``cell`` lands on a cell closer to goal ``g`` by exactly its own length:
+    breadth-first steps (4 moves), or exact ``(straight, diagonal)`` octile counts (8 moves)."""
+    goal = layout.goals[g].cell
+    dx, dy = deltas(8)[move]
+    there = (cell[0] + dx, cell[1] + dy)
+    if n_actions <= 7:
+        steps = distances(layout, goal)
+        return cell in steps and there in steps and steps[there] == steps[cell] - 1
+    octile = octile_distances(layout, goal)
+    if cell not in octile or there not in octile or cell == goal:
+        return False
+    a, b = octile[there]
+    return (a + 1, b) == octile[cell] if not (dx and dy) else (a, b + 1) == octile[cell]
+
+
 def planning_run(
     layout: Layout,
     q: list[list[list[float]]],
@@ -432,7 +448,9 @@ def planning_run(
     Turns use ``turn_rationality`` for ``β``. With ``lapse`` ``ε`` a goal's likelihood is
     ``(1 − ε)`` that plus ``ε`` over the number of those actions. Course keeping (``ρ`` =
     ``course_keeping`` > 0): where the move straight along the heading is usable and its
-    ``Q_g`` is at least the best usable move's minus ``course_slack``, the Boltzmann term is
+    ``Q_g`` is at least the best usable move's minus ``course_slack`` (``course_gate``
+    ``"distance"``: where that move lands one move length closer to the goal), the Boltzmann
+    term is
     ``ρ [act is that move] + (1 − ρ)`` times itself. ``unknown``:
     ``exp(κ cos(move direction − heading))`` over the same actions, turns and ``stay``
     counting as ``exp(0)``.
@@ -473,8 +491,12 @@ def planning_run(
             boltzmann = math.exp(beta * q[g][s][names.index(act)] - top) / z
             ahead = _ahead(state[2], usable)
             if p.course_keeping > 0 and ahead is not None:
-                moves = [q[g][s][names.index(b)] for b in usable if b in deltas(8)]
-                if q[g][s][names.index(ahead)] >= max(moves) - p.course_slack:
+                if p.course_gate == "distance":
+                    leads = _leads_closer(layout, g, (state[0], state[1]), ahead, len(names))
+                else:
+                    moves = [q[g][s][names.index(b)] for b in usable if b in deltas(8)]
+                    leads = q[g][s][names.index(ahead)] >= max(moves) - p.course_slack
+                if leads:
                     rho = p.course_keeping
                     boltzmann = rho * (act == ahead) + (1.0 - rho) * boltzmann
             lik.append((1.0 - p.lapse) * boltzmann + p.lapse / len(usable))

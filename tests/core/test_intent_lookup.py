@@ -95,3 +95,18 @@ def test_an_estimate_is_a_whole_record(model: IntentModel) -> None:
     assert est.probabilities is est.belief.delta is track.belief.delta
     assert est.belief.step == 1 and len(est.belief.recent) == 1
     assert model.lookup.state_of(est.motion.cell, est.motion.heading) < LAY.n_cells * N_HEADINGS
+
+
+def test_prepare_builds_the_planning_tables_once_and_nothing_in_the_other_modes() -> None:
+    tables = build_policy(LAY, ModelParams())
+    paper = IntentModel(LAY, tables)
+    paper.lookup.prepare()
+    assert "_planning" not in vars(paper.lookup)
+    planning = IntentModel(LAY, tables, HmmParams(inference="planning", course_keeping=0.5))
+    planning.lookup.prepare()
+    built = vars(planning.lookup)["_planning"]
+    planning.lookup.prepare()
+    assert vars(planning.lookup)["_planning"] is built  # not rebuilt
+    # the prepared tables are the ones the first step uses
+    row = planning.lookup.likelihood(LAY.state_of(0, 0, 0), Action.RIGHT).likelihood
+    assert vars(planning.lookup)["_planning"] is built and row.shape == (4,)

@@ -12,8 +12,10 @@ from shared.core.actions import Action
 from shared.core.intent import IntentModel, advance, apply_step, new_track
 from shared.core.inverse import (
     action_likelihoods,
+    available_table,
     course_actions,
     course_table,
+    gains_course_table,
     keeps_course_table,
     log_normalisers,
     planning_step,
@@ -22,7 +24,7 @@ from shared.core.inverse import (
 )
 from shared.core.layout import Layout
 from shared.core.motion import Pose, Step
-from shared.core.params import HmmParams, ModelParams
+from shared.core.params import COURSE_GATES, HmmParams, ModelParams
 from shared.core.policy import build_policy
 from tests.helpers import layout_from_rows, small_layouts
 
@@ -61,6 +63,7 @@ def cases(draw: st.DrawFn) -> tuple[Layout, HmmParams, list[Step], int]:
         lapse=draw(st.sampled_from((0.0, 0.05, 0.3, 0.9))),
         course_keeping=draw(st.sampled_from((0.0, 0.5, 0.9))),
         course_slack=draw(st.sampled_from((0.0, 0.5, 3.0))),
+        course_gate=draw(st.sampled_from(COURSE_GATES)),
         goal_hazard=draw(st.floats(1e-4, 0.5)),
         prior_unknown=draw(st.floats(0.0, 0.4)),
         prior_irrational=draw(st.floats(0.01, 0.4)),
@@ -264,3 +267,61 @@ def test_course_moves_and_keeps_course_table() -> None:
     assert not keeps_course_table(q, avail, 0.3)[0, 0]
     avail[0, 3] = False  # right blocked: no course to keep
     assert not keeps_course_table(q, avail, 10.0)[0, 0]
+
+
+@settings(max_examples=60, deadline=None)
+@given(small_layouts(max_w=6, max_h=5), st.sampled_from((7, 11)))
+def test_gains_course_table_matches_the_reference_distances(layout: Layout, n_actions: int) -> None:
+    # the distance gate, state by state, against the reference's own breadth-first and exact
+    # (straight, diagonal) octile distances
+    gains = gains_course_table(layout, n_actions)
+    names = ref.actions(4 if n_actions == 7 else 8)
+    course = course_actions(n_actions)
+    assert gains.shape == (len(layout.goals), layout.n_states)
+    for s in range(layout.n_states):
+        x, y = (int(v) for v in layout.cells[s // 8])
+        k = s % 8
+        ahead = None if course[k] < 0 else names[course[k]]
+        usable = ahead is not None and ref.realise(layout, (x, y, k), ahead) != (x, y, k)
+        for g in range(len(layout.goals)):
+            want = usable and ref._leads_closer(layout, g, (x, y), ahead, n_actions)
+            assert bool(gains[g, s]) == want, (s, g)
+
+
+def test_distance_gate_follows_shortest_paths_where_the_value_gate_follows_the_vision_bias() -> (
+    None
+):
+    # racks in pairs on an open floor; the walker stands at (4, 2) facing east. East is a
+    # first move of a shortest path to a (south-east), but the vision-biased tables value
+    # another move more than 0.3 above it, so the value gate calls the course lost there and
+    # a step east is only Boltzmann evidence; under the distance gate it is what a walker to
+    # a does with probability at least rho. A turn there goes against a, whose course still
+    # gains, and not against b (north-west), whose course does not
+    rows = ["..........", "..##..##..", "..........", "..##..##..", ".........."]
+    lay = layout_from_rows(rows, {"a": (9, 0), "b": (0, 4)})
+    tables = build_policy(lay, ModelParams(connectivity=8, eps_r=6.0))
+    s = lay.state_of(4, 2, 0)
+    assert gains_course_table(lay, 11)[:, s].tolist() == [True, False]
+    assert not keeps_course_table(tables.q, available_table(lay, 11), 0.3)[0, s]
+    rho, lapse = 0.8, 0.2
+    east, turn = {}, {}
+    for gate in COURSE_GATES:
+        p = HmmParams(
+            inference="planning",
+            course_keeping=rho,
+            lapse=lapse,
+            course_gate=gate,
+            course_slack=0.3,
+        )
+        model = IntentModel(lay, tables, p)
+        east[gate] = model.lookup.likelihood(s, Action.RIGHT).likelihood[0]
+        turn[gate] = model.lookup.likelihood(s, Action.TURN_CCW).likelihood[:2]
+    assert east["distance"] >= rho * (1.0 - lapse)
+    assert east["value"] < rho * (1.0 - lapse)
+    assert turn["distance"][0] < turn["value"][0]  # the turn now costs a its course keeping
+    assert turn["distance"][1] == turn["value"][1]  # b's course does not gain either way
+
+
+def test_course_gate_must_be_known() -> None:
+    with pytest.raises(ValueError, match="course_gate"):
+        HmmParams(course_gate="nearest")

@@ -100,6 +100,8 @@ def test_podman_compose_reads_the_compose_file() -> None:
     exe = Path(sys.executable).parent / "podman-compose"
     if not exe.is_file():
         pytest.skip("podman-compose is not installed (pip install -e '.[test]')")
+    if shutil.which("podman") is None:
+        pytest.skip("podman is not installed: podman-compose asks `podman version` first")
     out = subprocess.run(
         [str(exe), "-f", str(COMPOSE), "--profile", "demo", "config"],
         capture_output=True, text=True, timeout=60, check=True,

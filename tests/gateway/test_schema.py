@@ -97,12 +97,18 @@ def test_stateful_walks_over_the_links_conform(gw: Stack) -> None:
             assert "Traceback" not in response.text
             case.validate_response(response, excluded_checks=[positive_data_acceptance])
 
-    Walk.run(
-        settings=settings(
-            max_examples=EXAMPLES, stateful_step_count=6, deadline=None, database=None,
-            suppress_health_check=list(HealthCheck),
-        )
-    )  # fmt: skip
+    # an id drawn at random names no worker: a 200 there came from following a link. Whether
+    # one run's random walks take that link is chance (about one run in three misses it), so
+    # up to three runs, each checking every answer; a link that cannot be followed fails all
+    followed = ("GET /api/v1/workers/{worker_id}", 200)
+    for _ in range(3):
+        Walk.run(
+            settings=settings(
+                max_examples=EXAMPLES, stateful_step_count=6, deadline=None, database=None,
+                suppress_health_check=list(HealthCheck),
+            )
+        )  # fmt: skip
+        if followed in calls:
+            break
     assert len(calls) > EXAMPLES
-    # an id drawn at random names no worker: a 200 here came from following a link
-    assert ("GET /api/v1/workers/{worker_id}", 200) in calls, sorted(set(calls))
+    assert followed in calls, sorted(set(calls))

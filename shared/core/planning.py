@@ -108,26 +108,33 @@ def _step_fields(layout: Layout) -> IntArray:
 @PerLayout
 def _octile_fields(layout: Layout) -> FloatArray:
     """``(G, C)`` float octile distances (Dijkstra over :func:`move_table` with connectivity 8)."""
-    moves = move_table(layout, 8)
-    lengths = move_lengths(8)
+    # plain Python lists in the loop (numpy's per-element access costs several times more);
+    # the same additions and comparisons in the same order, so the same floats
+    lengths = move_lengths(8).tolist()
+    edges = [
+        [(v, step) for v, step in zip(row, lengths, strict=True) if v >= 0]
+        for row in move_table(layout, 8).tolist()
+    ]
     dist = np.full((len(layout.goals), layout.n_cells), float(UNREACHABLE))
-    for g, start in enumerate(layout.goal_cells):
-        d = dist[g]
+    pop, push, tol = heapq.heappop, heapq.heappush, DIST_TOL
+    for g, start in enumerate(layout.goal_cells.tolist()):
+        d = [float(UNREACHABLE)] * layout.n_cells
         d[start] = 0.0
-        heap = [(0.0, int(start))]
-        done = np.zeros(layout.n_cells, dtype=bool)
+        heap = [(0.0, start)]
+        done = [False] * layout.n_cells
         while heap:
-            du, u = heapq.heappop(heap)
+            du, u = pop(heap)
             if done[u]:
                 continue
             done[u] = True
-            for v, step in zip(moves[u].tolist(), lengths.tolist(), strict=True):
-                if v < 0 or done[v]:
+            for v, step in edges[u]:
+                if done[v]:
                     continue
                 dv = du + step
-                if d[v] < 0 or dv < d[v] - DIST_TOL:
+                if d[v] < 0 or dv < d[v] - tol:
                     d[v] = dv
-                    heapq.heappush(heap, (dv, v))
+                    push(heap, (dv, v))
+        dist[g] = d
     dist.setflags(write=False)
     return dist
 

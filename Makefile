@@ -59,8 +59,14 @@ SOAK_RATE_HZ ?= 10
 soak: install
 	$(BIN)/python bench/soak.py --minutes $(SOAK_MINUTES) --workers $(SOAK_WORKERS) --rate-hz $(SOAK_RATE_HZ)
 
+TRACKER_FLOORS := docs/performance/floors-tracker.md
 bench-services: install
-	$(BIN)/python bench/tracker_load.py --workers 1000 --rate-hz 2 --burst-workers 400
+	$(BIN)/python bench/tracker_load.py --workers 1000 --rate-hz 2 --burst-workers 400 \
+		--report $(TRACKER_FLOORS)
+	$(BIN)/python bench/tracker_load.py --layout warehouse-10-20-10-2-1 --goals 10 --model paper \
+		--report $(TRACKER_FLOORS)
+	$(BIN)/python bench/tracker_load.py --layout warehouse-10-20-10-2-1 --goals 10 --model planning \
+		--report $(TRACKER_FLOORS)
 	$(BIN)/python bench/tracker_failover.py
 	$(BIN)/python bench/gateway_load.py
 

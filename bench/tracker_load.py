@@ -30,6 +30,11 @@ same machine, first with the policy cache and trackers of ``DIR`` (the router an
 are this tree's both times: its policy files are read by its trackers), then with this tree's,
 and the ratios are printed.
 
+``--report FILE`` writes this run's two tracker floors (burst throughput, and the p99 at 1,000
+workers x 2 Hz) for its case (the layout, goals and model) into a Markdown table in ``FILE``,
+keeping the rows of the other cases there (``make bench-services`` runs the three cases of
+``docs/performance/floors-tracker.md``).
+
 ``--publishers declared`` (the default) gives each worker a declared publisher in the
 publishing session, as a fleet gateway that keeps one per worker would; ``--publishers session``
 puts through the session with a key expression per worker instead (both phases, the echo's too).
@@ -72,6 +77,19 @@ KEYS = KeySpace()
 LAYOUT = ROOT / "examples" / "paper" / "layout.json"
 STATS_PERIOD_S = 0.25
 MOVES = ((1, 0), (0, 1), (-1, 0), (0, -1))
+BURST_FLOOR = 35_000.0
+"""Poses per second one tracker process must handle in a burst (issue floor)."""
+P99_FLOOR_MS = 2.0
+"""Pose -> estimate p99 at 1,000 workers x 2 Hz (issue floor), milliseconds."""
+REPORT_HEADER = """# Tracker floors, as last measured
+
+Written by `bench/tracker_load.py --report` (`make bench-services`); do not edit by hand. Each
+row is the latest run of its case; the run's date, machine load and the echo baseline (the same
+poses through a process that only puts them back) are in the last column.
+
+| case | floor | this run | met | measured |
+|---|---|---|---|---|
+"""
 
 
 def free_port() -> int:
@@ -550,6 +568,12 @@ def main() -> None:
         help="the pose publishers: one declared publisher per worker, or puts through the "
         "session (default declared)",
     )
+    parser.add_argument(
+        "--report",
+        type=Path,
+        metavar="FILE",
+        help="write this run's tracker floors for its case into the Markdown table FILE",
+    )
     parser.add_argument("--layout-file", help=argparse.SUPPRESS)  # internal: the layout used
     parser.add_argument("--key-prefix", default="", help=argparse.SUPPRESS)  # internal
     parser.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)  # internal
@@ -570,10 +594,12 @@ def main() -> None:
         layout = bench_layout(args, Path(tmp))
         args.layout_file = None if layout == LAYOUT else str(layout)
         if args.baseline is None:
-            run_stack(args, layout)
+            ours = run_stack(args, layout)
+            report_floors(args, ours)
             return
         base = run_stack(args, layout, Path(args.baseline).resolve(), "baseline")
         ours = run_stack(args, layout, ROOT, "this tree")
+        report_floors(args, ours)
         print(f"this tree / baseline ({args.baseline}), measured in this run:")
         print(f"  burst throughput: {ours['rate'] / base['rate']:.2f}x")
         for q in ("p50", "p99"):
@@ -581,6 +607,60 @@ def main() -> None:
         for q in ("cpu_latency_us", "cpu_burst_us"):
             ratio = ours[q] / base[q]
             print(f"  trackers' CPU per pose, {q[4:-3]} phase: {ratio:.2f}x (lower is better)")
+
+
+def report_floors(args: argparse.Namespace, got: dict[str, float]) -> None:
+    """``--report``: this tree's figures of this run into the report file."""
+    if args.report is None:
+        return
+    load = os.getloadavg()
+    when = (
+        f"{time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, load average "
+        f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}"
+    )
+    update_report(args.report, report_rows(args, got, when))
+    print(f"tracker floors of this run written to {args.report}")
+
+
+def case_name(args: argparse.Namespace) -> str:
+    """The report's name of this run's case: the layout, its goals and model."""
+    if args.layout is None:
+        return "paper map, 3 goals, paper model"
+    if args.layout.endswith(".json"):
+        return Path(args.layout).name
+    return f"{args.layout}, {args.goals} goals, {args.model} model"
+
+
+def report_rows(args: argparse.Namespace, got: dict[str, float], when: str) -> dict[str, str]:
+    """This run's report rows, by case: the burst against :data:`BURST_FLOOR`, and the p99
+    against :data:`P99_FLOOR_MS` (judged only at the floor's 1,000 workers x 2 Hz)."""
+    case = case_name(args)
+    load = f"{when}; echo p99 {got['echo_p99']:.2f} ms"
+    burst = f"burst throughput, one tracker: {case}"
+    rate, p99 = got["rate"], got["p99"]
+    met = "**yes**" if rate >= BURST_FLOOR else "no"
+    rows = {burst: f"| {burst} | ≥ 35,000 poses/s | {rate:,.0f} poses/s | {met} | {when} |"}
+    at = f"{args.workers:,} workers × {args.rate_hz:g} Hz"
+    key = f"pose → estimate p99 at {at}: {case}"
+    if (args.workers, args.rate_hz) == (1000, 2.0):
+        met = "**yes**" if p99 <= P99_FLOOR_MS else "no"
+    else:
+        met = "– (the floor is at 1,000 workers × 2 Hz)"
+    rows[key] = f"| {key} | ≤ 2 ms | {p99:.2f} ms (p50 {got['p50']:.2f} ms) | {met} | {load} |"
+    return rows
+
+
+def update_report(path: Path, rows: dict[str, str]) -> None:
+    """Write ``rows`` (first cell -> whole table row) into the report at ``path``: a row of
+    the same case replaced in place, a new case appended, every other row kept."""
+    kept: dict[str, str] = {}
+    if path.is_file():
+        table = path.read_text().split("|---|---|---|---|---|\n", 1)
+        for line in table[1].splitlines() if len(table) == 2 else []:
+            if line.startswith("| "):
+                kept[line[2:].split(" | ", 1)[0]] = line
+    kept.update(rows)
+    path.write_text(REPORT_HEADER + "".join(row + "\n" for row in kept.values()))
 
 
 def layout_flag(args: argparse.Namespace) -> list[str]:
@@ -707,6 +787,7 @@ def report(
         "rate": thr["rate"],
         "p50": p50,
         "p99": p99,
+        "echo_p99": float(np.percentile(echo_ms, 99)) if echo_ms.size else float("nan"),
         "cpu_latency_us": lat["cpu_us"],
         "cpu_burst_us": thr["cpu_us"],
     }

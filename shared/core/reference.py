@@ -414,7 +414,7 @@ def _ahead(k: int, usable: list[str]) -> str | None:
     return None
 
 
-def _leads_closer(layout: Layout, g: int, cell: Cell, move: str, n_actions: int) -> bool:
+def leads_closer(layout: Layout, g: int, cell: Cell, move: str, n_actions: int) -> bool:
     """The move from ``cell`` lands on a cell closer to goal ``g`` by exactly its own length:
     breadth-first steps (4 moves), or exact ``(straight, diagonal)`` octile counts (8 moves)."""
     goal = layout.goals[g].cell
@@ -492,7 +492,7 @@ def planning_run(
             ahead = _ahead(state[2], usable)
             if p.course_keeping > 0 and ahead is not None:
                 if p.course_gate == "distance":
-                    leads = _leads_closer(layout, g, (state[0], state[1]), ahead, len(names))
+                    leads = leads_closer(layout, g, (state[0], state[1]), ahead, len(names))
                 else:
                     moves = [q[g][s][names.index(b)] for b in usable if b in deltas(8)]
                     leads = q[g][s][names.index(ahead)] >= max(moves) - p.course_slack

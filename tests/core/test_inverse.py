@@ -284,7 +284,7 @@ def test_gains_course_table_matches_the_reference_distances(layout: Layout, n_ac
         ahead = None if course[k] < 0 else names[course[k]]
         usable = ahead is not None and ref.realise(layout, (x, y, k), ahead) != (x, y, k)
         for g in range(len(layout.goals)):
-            want = usable and ref._leads_closer(layout, g, (x, y), ahead, n_actions)
+            want = usable and ref.leads_closer(layout, g, (x, y), ahead, n_actions)
             assert bool(gains[g, s]) == want, (s, g)
 
 

@@ -1,23 +1,11 @@
 """The offline floors' table that ``bench/policy_build.py --report`` writes (``make bench``)."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
+from typing import Any
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.bench import load_bench
 
-
-def _policy_build():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location("policy_build", ROOT / "bench/policy_build.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["policy_build"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-pb = _policy_build()
+pb: Any = load_bench("policy_build")
 
 
 def test_each_floor_reads_its_own_figure_and_says_whether_it_is_met() -> None:

@@ -2,23 +2,12 @@
 (``make bench-services``)."""
 
 import argparse
-import importlib.util
-import sys
 from pathlib import Path
+from typing import Any
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.bench import load_bench
 
-
-def _tracker_load():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location("tracker_load", ROOT / "bench/tracker_load.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["tracker_load"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-tl = _tracker_load()
+tl: Any = load_bench("tracker_load")
 
 
 def _args(**kw: object) -> argparse.Namespace:

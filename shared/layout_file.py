@@ -91,7 +91,8 @@ calmer heading and a longer ``phi`` window; ``planning``: Bayesian inverse plann
 tables (``docs/model.md``)."""
 RECOMMENDED_PROFILE = "planning"
 """The profile ``layout import`` and ``layout generate`` write: the one that measured best
-(``docs/evaluation.md``: level with ``open-floor`` on THÖR, ahead on the generated suites)."""
+(``docs/evaluation.md``: ahead of ``open-floor`` on THÖR over the four checkpoints and on the
+generated suites)."""
 ProfileName = Literal["paper", "open-floor", "planning"]
 
 

@@ -635,18 +635,20 @@ def report_rows(args: argparse.Namespace, got: dict[str, float], when: str) -> d
     """This run's report rows, by case: the burst against :data:`BURST_FLOOR`, and the p99
     against :data:`P99_FLOOR_MS` (judged only at the floor's 1,000 workers x 2 Hz)."""
     case = case_name(args)
-    load = f"{when}; echo p99 {got['echo_p99']:.2f} ms"
+    with_echo = f"{when}; echo p99 {got['echo_p99']:.2f} ms"
     burst = f"burst throughput, one tracker: {case}"
     rate, p99 = got["rate"], got["p99"]
     met = "**yes**" if rate >= BURST_FLOOR else "no"
-    rows = {burst: f"| {burst} | ≥ 35,000 poses/s | {rate:,.0f} poses/s | {met} | {when} |"}
+    floor = f"≥ {BURST_FLOOR:,.0f} poses/s"
+    rows = {burst: f"| {burst} | {floor} | {rate:,.0f} poses/s | {met} | {when} |"}
     at = f"{args.workers:,} workers × {args.rate_hz:g} Hz"
     key = f"pose → estimate p99 at {at}: {case}"
     if (args.workers, args.rate_hz) == (1000, 2.0):
         met = "**yes**" if p99 <= P99_FLOOR_MS else "no"
     else:
         met = "– (the floor is at 1,000 workers × 2 Hz)"
-    rows[key] = f"| {key} | ≤ 2 ms | {p99:.2f} ms (p50 {got['p50']:.2f} ms) | {met} | {load} |"
+    got_p99 = f"{p99:.2f} ms (p50 {got['p50']:.2f} ms)"
+    rows[key] = f"| {key} | ≤ {P99_FLOOR_MS:g} ms | {got_p99} | {met} | {with_echo} |"
     return rows
 
 
@@ -778,11 +780,11 @@ def report(
     )
     print(
         f"  processed by the tracker(s): {thr['received']} ({thr['sent'] - thr['received']} "
-        f"missing), {thr['rate']:.0f} poses/s; floor 35,000: {thr['rate'] / 35000:.2f}x"
+        f"missing), {thr['rate']:.0f} poses/s; floor 35,000: {thr['rate'] / BURST_FLOOR:.2f}x"
     )
     print(f"  trackers' CPU per pose handled: {thr['cpu_us']:.1f} us")
     if args.workers == 1000 and args.rate_hz == 2.0:
-        print(f"  p99 at 1,000 workers x 2 Hz against the 2 ms floor: {p99 / 2.0:.2f}x")
+        print(f"  p99 at 1,000 workers x 2 Hz against the 2 ms floor: {p99 / P99_FLOOR_MS:.2f}x")
     return {
         "rate": thr["rate"],
         "p50": p50,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -37,6 +37,9 @@ CHECKPOINTS = (0.25, 0.5, 0.75, 1.0)
 CURVE = tuple(round(0.05 * i, 2) for i in range(1, 21))
 METHODS = ("engine", "forward", "cost", "cost8")
 IDEAL = "ideal"
+IDEAL_UNTOLD = "ideal_untold"
+IDEALS = (IDEAL, IDEAL_UNTOLD)
+"""The two ceilings: told the walk's kind, and not told it (:mod:`shared.evaluation.ideal`)."""
 BASELINES = ("cost", "cost8")
 METHOD_LABELS = {
     "engine": "engine",
@@ -44,6 +47,7 @@ METHOD_LABELS = {
     "cost": "cost-based, 4-connected",
     "cost8": "cost-based, octile",
     IDEAL: "ideal observer",
+    IDEAL_UNTOLD: "ideal observer, kind not told",
 }
 COST_METRICS = {"cost": "grid4", "cost8": "octile"}
 
@@ -165,7 +169,7 @@ def apply_overrides(base: Settings, overrides: dict[str, str]) -> Settings:
 
 Builder = Callable[[Layout, ModelParams], PolicyTables]
 Observer = Callable[[Walk], FloatArray]
-"""``walk -> (P, N)`` goal probabilities after each pose (the ideal observer)."""
+"""``walk -> (P, N)`` goal probabilities after each pose (an ideal observer)."""
 
 
 def make_builder(cache_dir: Path | None) -> Builder:
@@ -232,7 +236,7 @@ def run_walk(
     walk: Walk,
     beta: float = DEFAULT_BETA,
     dists: dict[str, FloatArray] | None = None,
-    observer: Observer | None = None,
+    observers: Mapping[str, Observer] | None = None,
 ) -> WalkRun:
     """Feed a walk to the engine and evaluate the baselines on its steps.
 
@@ -241,8 +245,8 @@ def run_walk(
         walk: The walk.
         beta: Rationality of the cost-based baselines, per cell.
         dists: :func:`distances` of the model's layout (computed when omitted).
-        observer: The ideal observer, scored (as method ``ideal``) at each step on every pose
-            up to the one that revealed the step.
+        observers: Ideal observers by method name (:data:`IDEALS`), each scored at each step
+            on every pose up to the one that revealed the step.
     """
     layout = model.layout
     dists = distances(layout) if dists is None else dists
@@ -284,10 +288,11 @@ def run_walk(
             for meth, d in dists.items()
         },
     }
-    if observer is not None:
+    if observers:
         times = np.array([p.t_s for p in walk.poses])
         rows = np.searchsorted(times, np.array(detected), side="right") - 1
-        probs[IDEAL] = observer(walk)[rows] if rows.size else np.zeros((0, n))
+        for name, observer in observers.items():
+            probs[name] = observer(walk)[rows] if rows.size else np.zeros((0, n))
     return WalkRun(
         walk=walk,
         probs=probs,
@@ -305,19 +310,19 @@ def run_walks(
     model: IntentModel,
     walks: Sequence[Walk],
     beta: float = DEFAULT_BETA,
-    observer: Observer | None = None,
+    observers: Mapping[str, Observer] | None = None,
 ) -> list[WalkRun]:
     """:func:`run_walk` over every walk."""
     dists = distances(model.layout)
-    return [run_walk(model, w, beta, dists, observer) for w in walks]
+    return [run_walk(model, w, beta, dists, observers) for w in walks]
 
 
 def methods_of(runs: Sequence[WalkRun]) -> tuple[str, ...]:
-    """The methods every run has, in report order (:data:`METHODS`, then ``ideal``)."""
+    """The methods every run has, in report order (:data:`METHODS`, then :data:`IDEALS`)."""
     if not runs:
         return METHODS
     have = set.intersection(*(set(r.probs) for r in runs))
-    return tuple(meth for meth in (*METHODS, IDEAL) if meth in have)
+    return tuple(meth for meth in (*METHODS, *IDEALS) if meth in have)
 
 
 def _fmt(x: float | None) -> float | None:

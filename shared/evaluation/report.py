@@ -6,9 +6,17 @@ from pathlib import Path
 from typing import Any
 
 from shared.evaluation import summary
-from shared.evaluation.harness import BASELINES, CHECKPOINTS, IDEAL, METHOD_LABELS, METHODS
+from shared.evaluation.harness import (
+    BASELINES,
+    CHECKPOINTS,
+    IDEAL,
+    IDEAL_UNTOLD,
+    IDEALS,
+    METHOD_LABELS,
+    METHODS,
+)
 
-ALL_METHODS = (*METHODS, IDEAL)
+ALL_METHODS = (*METHODS, *IDEALS)
 
 
 def _num(x: Any, digits: int = 3) -> str:
@@ -27,7 +35,7 @@ def _accuracy_table(variants: dict[str, Any]) -> list[str]:
                 continue  # the ideal observer is scored on each variant's own steps
             sc = v["methods"][meth]
             cps = sc["checkpoints"]
-            row = [METHOD_LABELS[meth], f"on {vname}'s steps" if meth == IDEAL else vname]
+            row = [METHOD_LABELS[meth], f"on {vname}'s steps" if meth in IDEALS else vname]
             row += [_num(cps[f"{f:.2f}"]["top1"]) for f in CHECKPOINTS]
             row += [
                 _num(sc["convergence"]["median"], 2),
@@ -107,7 +115,7 @@ def warehouse_markdown(section: dict[str, Any]) -> list[str]:
                 continue
             irr = v["irrational"].get(meth)
             ch = v["change_of_mind"][meth]
-            row = [METHOD_LABELS[meth], f"on {vname}'s steps" if meth == IDEAL else vname]
+            row = [METHOD_LABELS[meth], f"on {vname}'s steps" if meth in IDEALS else vname]
             if irr is None:
                 row += ["n/a"] * 4
             else:
@@ -144,7 +152,7 @@ def summary_markdown(report: dict[str, Any], recommended: str | None) -> list[st
                 meths = v["methods"]
                 if meth not in meths or (meth in (*BASELINES, "forward") and vi > 0):
                     continue
-                label = f"on {vname}'s steps" if meth == IDEAL else vname
+                label = f"on {vname}'s steps" if meth in IDEALS else vname
                 row = [suite, seed, METHOD_LABELS[meth], label]
                 for cp in summary.CP:
                     share = summary.share_of_ideal(meths, meth, cp)
@@ -220,6 +228,7 @@ def plot_accuracy(report: dict[str, Any], path: str | Path) -> None:
         "cost": (":", "0.2"),
         "cost8": ("-.", "0.2"),
         IDEAL: ("-", "0.0"),
+        IDEAL_UNTOLD: ("-", "0.6"),
     }
     for ax, (title, variants) in zip(axes[0], panels, strict=False):
         for vi, (vname, v) in enumerate(variants.items()):
@@ -280,6 +289,7 @@ def plot_reliability(report: dict[str, Any], variant: str, path: str | Path) -> 
         "cost": ("s:", "C1"),
         "cost8": ("^-.", "C2"),
         IDEAL: ("d--", "k"),
+        IDEAL_UNTOLD: ("v:", "0.45"),
     }
     width = 0.02
     for i, (meth, (style, colour)) in enumerate(styles.items()):
@@ -297,9 +307,8 @@ def plot_reliability(report: dict[str, Any], variant: str, path: str | Path) -> 
             [p[0] for p in pts], [p[1] for p in pts], style, color=colour,
             label=f"{name} (ECE {ece:.3f})",
         )  # fmt: skip
-        centres = [
-            (j + 0.5) / len(bins["count"]) + (i - 1.5) * width for j in range(len(bins["count"]))
-        ]
+        shift = (i - (len(styles) - 1) / 2) * width
+        centres = [(j + 0.5) / len(bins["count"]) + shift for j in range(len(bins["count"]))]
         hist.bar(centres, bins["count"], width=width, color=colour)
     ax.set_ylabel("top-1 accuracy (ties split)")
     ax.set_title("reliability of the top-ranked goal, generated suites, all seeds")

@@ -21,6 +21,8 @@ from shared.core.generator import movingai_like_warehouse
 from shared.core.intent import IntentModel
 from shared.core.layout import Layout
 from shared.evaluation.harness import (
+    IDEAL,
+    IDEAL_UNTOLD,
     Builder,
     Settings,
     WalkRun,
@@ -150,7 +152,7 @@ def evaluate_warehouse(
     layout: Layout | None = None,
     suite: str = "warehouse",
 ) -> dict[str, Any]:
-    """Score every method and variant, and the ideal observer, on seeded synthetic walks
+    """Score every method and variant, and the two ideal observers, on seeded synthetic walks
     (1 m cells) of a generated suite.
 
     Returns:
@@ -162,7 +164,8 @@ def evaluate_warehouse(
         return {"skipped": str(exc)}
     cfg = cfg or WalkConfig()
     walks = warehouse_walks(lay, cfg, seed)
-    observer = IdealObserver(lay, cfg).goal_posterior
+    ideal = IdealObserver(lay, cfg)
+    observers = {IDEAL: ideal.goal_posterior, IDEAL_UNTOLD: ideal.untold_posterior}
     out: dict[str, Any] = {
         "dataset": {
             "suite": suite,
@@ -183,7 +186,7 @@ def evaluate_warehouse(
             continue
         seen[key] = name
         start = time.perf_counter()
-        runs = run_walks(_model(lay, s, build), walks, s.beta, observer)
+        runs = run_walks(_model(lay, s, build), walks, s.beta, observers)
         directed = [r for r in runs if r.walk.kind in GOAL_DIRECTED]
         out["variants"][name] = {
             "settings": s.describe(),

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any
 
-from shared.evaluation.harness import BASELINES, CHECKPOINTS, IDEAL
+from shared.evaluation.harness import BASELINES, CHECKPOINTS, IDEAL, IDEAL_UNTOLD
 
 CP = tuple(f"{f:.2f}" for f in CHECKPOINTS)
 
@@ -63,9 +63,15 @@ def _check(
 def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]]:
     """Every floor and aim of the recommended variant, per suite and seed.
 
+    Rows of kind ``reference`` ask the same of the ideal observer not told the kind
+    (:mod:`shared.evaluation.ideal`: the best reading of the generator's mix of goal-directed
+    walks as a whole). Where it misses a floor, meeting the floor takes a trade that the best
+    reading of the whole mix does not make (a goal dropped sooner on change walks is also
+    dropped sooner on walks that keep to it).
+
     Returns:
-        Rows ``{"suite", "seed", "kind" (floor/aim), "check", "value", "target", "met"}``;
-        ``met`` is ``None`` where a value is missing.
+        Rows ``{"suite", "seed", "kind" (floor/aim/reference/calibration), "check", "value",
+        "target", "met"}``; ``met`` is ``None`` where a value is missing.
     """
     rows: list[dict[str, Any]] = []
 
@@ -120,6 +126,15 @@ def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]
                 higher=False,
             ),
         )  # fmt: skip
+        if IDEAL_UNTOLD in meths:
+            ref = "ideal observer, kind not told"
+            for cp in CP:
+                name = f"{ref}: top-1 @{int(float(cp) * 100)}% ≥ best cost baseline"
+                value = top1(meths, IDEAL_UNTOLD, cp)
+                add(suite, seed, "reference", _check(name, value, best_baseline(meths, cp)))
+            drop = ch.get(IDEAL_UNTOLD, {}).get("old_goal_dropped", {}).get("median_steps")
+            name = f"{ref}: old goal dropped ≤ 2 steps (median)"
+            add(suite, seed, "reference", _check(name, drop, 2.0, higher=False))
         for key, label in (("brier", "Brier"), ("log_loss", "log-loss")):
             add(
                 suite, seed, "calibration",

@@ -128,6 +128,8 @@ def test_warehouse_suite_and_report(small_warehouse: Layout, tmp_path: Path) -> 
     v = section["variants"]["defaults"]
     assert v["methods"]["engine"]["n_walks"] == 6
     assert v["methods"]["ideal"]["n_walks"] == 6
+    assert v["methods"]["ideal_untold"]["n_walks"] == 6
+    assert "old_goal_dropped" in v["change_of_mind"]["ideal_untold"]
     assert 0.0 <= v["irrational"]["engine"]["auroc_max"] <= 1.0
     assert "cost" not in v["irrational"]
     assert "skipped" in evaluate_warehouse(tmp_path, variants, build_policy, suite="maze")
@@ -141,6 +143,8 @@ def test_warehouse_suite_and_report(small_warehouse: Layout, tmp_path: Path) -> 
         "Skipped" in text
         and "| engine | g99 |" in text
         and "| ideal observer | on g99's steps |" in text
+        and "| ideal observer, kind not told | on g99's steps |" in text
+        and "| reference | ideal observer, kind not told: old goal dropped" in text
     )
     assert "Floors, aims and calibration of `g99`" in text
     json.dumps(report)

@@ -123,13 +123,20 @@ def test_floors_and_aims_on_a_hand_made_report() -> None:
         cp = {"top1": top, "brier": brier, "log_loss": 1.0}
         return {"checkpoints": {k: cp for k in ("0.25", "0.50", "0.75", "1.00")}}
 
-    methods = {"engine": meth(0.8, 0.4), "cost": meth(0.5), "cost8": meth(0.6), "ideal": meth(0.9)}
+    methods = {
+        "engine": meth(0.8, 0.4),
+        "cost": meth(0.5),
+        "cost8": meth(0.6),
+        "ideal": meth(0.9),
+        "ideal_untold": meth(0.55),
+    }
     variant = {
         "methods": methods,
         "irrational": {"engine": {"auroc_max": 0.97, "false_alarm_rate": 0.1}},
         "change_of_mind": {
             "engine": {"median_delay_steps": 6.0, "old_goal_dropped": {"median_steps": None}},
             "ideal": {"median_delay_steps": 5.0},
+            "ideal_untold": {"old_goal_dropped": {"median_steps": 1.0}},
         },
         "by_kind_top1": {
             "shortest": {"engine": {"0.75": {"top1": 0.85}}, "ideal": {"0.75": {"top1": 1.0}}}
@@ -144,3 +151,86 @@ def test_floors_and_aims_on_a_hand_made_report() -> None:
     assert rows["shortest: top-1 @75% ≥ 0.9 × ideal"]["met"] is False
     assert rows["new goal first within 1.5 × ideal's median delay"]["met"] is True
     assert rows["Brier @50% below every cost baseline"]["met"] is True
+    ref = "ideal observer, kind not told: "
+    assert rows[ref + "top-1 @50% ≥ best cost baseline"]["met"] is False  # 0.55 < 0.6
+    assert rows[ref + "top-1 @50% ≥ best cost baseline"]["kind"] == "reference"
+    assert rows[ref + "old goal dropped ≤ 2 steps (median)"]["met"] is True
+
+
+def _walk_of(gen: WalkGenerator, kind: str, goal: int) -> Walk:
+    if kind == "change":
+        cells, switch, b = gen.change(goal)
+        return Walk("c", "change", gen._poses(cells), b, goal, switch)
+    cells = {"shortest": gen.shortest, "noisy": gen.noisy, "suboptimal": gen.suboptimal}[kind](goal)
+    noise = (gen.cfg.noisy_pos_sigma_m, gen.cfg.noisy_heading_sigma_deg)
+    return Walk(kind[0], kind, gen._poses(cells, noise if kind == "noisy" else None), goal)
+
+
+def test_untold_posterior_with_one_kind_is_the_told_posterior(tiny: Layout) -> None:
+    """Told a single kind through the prior, the observer that is not told the kind is the one
+    that is: the stands and the pose noise say nothing about the goal."""
+    cfg = WalkConfig(min_distance=4)
+    gen = WalkGenerator(tiny, cfg, seed=3)
+    obs = IdealObserver(tiny, cfg)
+    for kind in ("shortest", "noisy", "suboptimal", "change"):
+        for g in range(len(tiny.goals)):
+            w = _walk_of(gen, kind, g)
+            told = obs.goal_posterior(w)
+            untold = obs.untold_posterior(w, {kind: 1.0})
+            assert untold.shape == told.shape
+            np.testing.assert_allclose(untold, told, atol=1e-9)
+
+
+def test_untold_posterior_reads_the_kind_from_the_poses(tiny: Layout) -> None:
+    """A pause rules out every kind but ``noisy``, and the noisier poses of a ``noisy`` walk
+    say which kind it is: the observer not told the kind then agrees with the one told it."""
+    cfg = WalkConfig(min_distance=4, pause_p=0.5)
+    gen = WalkGenerator(tiny, cfg, seed=4)
+    obs = IdealObserver(tiny, cfg)
+    w = _walk_of(gen, "noisy", 0)
+    assert obs.kind_prior() == pytest.approx(
+        {k: 0.25 for k in ("shortest", "noisy", "suboptimal", "change")}
+    )
+    np.testing.assert_allclose(obs.untold_posterior(w)[-1], obs.goal_posterior(w)[-1], atol=1e-6)
+    with pytest.raises(ValueError, match="no kind"):
+        obs.untold_posterior(w, {"change": 0.0})
+
+
+def test_untold_posterior_matches_the_frequencies_of_the_mixture(tiny: Layout) -> None:
+    """Monte Carlo: walks of every goal-directed kind drawn in the configuration's shares; among
+    those that share their first poses' cells, the frequencies of the goal the walker is heading
+    for at the last of them are the posterior of the observer not told the kind. The noisy
+    walks' pose noise is the others' here, so that the cells say all."""
+    cfg = WalkConfig(
+        min_distance=4, noisy_pos_sigma_m=0.1, noisy_heading_sigma_deg=8.0, pause_p=0.3
+    )
+    gen = WalkGenerator(tiny, cfg, seed=6)
+    obs = IdealObserver(tiny, cfg)
+    n_goals = len(tiny.goals)
+    kinds = ("shortest", "noisy", "suboptimal", "change")
+    poses = 5
+    groups: dict[tuple, Counter[int]] = defaultdict(Counter)
+    walks: dict[tuple, Walk] = {}
+    for _ in range(16000):
+        kind = kinds[int(gen.rng.integers(len(kinds)))]
+        w = _walk_of(gen, kind, int(gen.rng.integers(n_goals)))
+        if len(w.poses) < poses:
+            continue
+        key = tuple((math.floor(p.x_m), math.floor(p.y_m)) for p in w.poses[:poses])
+        now = w.true_goal
+        if w.kind == "change" and w.switch_pose is not None and w.switch_pose > poses - 1:
+            now = w.first_goal
+        assert now is not None
+        groups[key][now] += 1
+        walks.setdefault(key, w)
+    checked = 0
+    for key, counts in groups.items():
+        n = sum(counts.values())
+        if n < 150:
+            continue
+        post = obs.untold_posterior(walks[key])[poses - 1]
+        freq = np.array([counts[g] / n for g in range(n_goals)])
+        tol = 4.0 * np.sqrt(post * (1.0 - post) / n) + 0.01
+        assert np.all(np.abs(post - freq) <= tol), (key, post, freq)
+        checked += 1
+    assert checked >= 4

@@ -1,5 +1,6 @@
-"""``aislesight evaluate``: score the recogniser, two baselines and the ideal observer on THÖR
-and on generated walks (Moving AI warehouses and a maze).
+"""``aislesight evaluate``: score the recogniser, two baselines and two ideal observers (told
+the walk's kind, and not told it) on THÖR and on generated walks (Moving AI warehouses and a
+maze).
 
 Writes ``results.md`` (tables, the summary per suite and seed, the floors and aims),
 ``results.json`` (every number), ``accuracy.png`` (top-1 accuracy against fraction observed)

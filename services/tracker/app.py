@@ -53,7 +53,7 @@ from services.session import open_session
 from services.tracker.channels import Channel, Feed
 from services.tracker.fetcher import Fetcher
 from services.tracker.outgoing import Outgoing
-from services.tracker.ownership import stalled
+from services.tracker.ownership import stalled, stopped_within
 from services.tracker.service import Tracker
 from services.tracker.settings import Settings, load_settings
 from services.tracker.stats import CHANNELS
@@ -102,6 +102,7 @@ class TrackerService:
         settings: Settings,
         presence: zenoh.Session | None = None,
         clock: Callable[[], float] = time.monotonic,
+        cpu_clock: Callable[[], float] = time.process_time,
     ) -> None:
         self.session = session
         # worker liveliness (tracked tokens, ``alive`` tokens) lives on a session of its own:
@@ -112,6 +113,7 @@ class TrackerService:
         self.keys = settings.keys
         self.ns = settings.layout_id
         self.clock = clock
+        self.cpu_clock = cpu_clock  # CPU seconds of the whole process (every thread)
         self.fetcher = Fetcher(session, settings.keys, settings.fetch_timeout_s)
         self.tracker = Tracker(settings, self.fetcher, clock)
         self.channels: dict[str, Channel | Feed] = {}
@@ -391,6 +393,7 @@ class TrackerService:
         idle_wait = IDLE_WAIT_MIN_S
         while not stop.is_set():
             now = self.clock()
+            start, cpu = now, self.cpu_clock()
             if stalled(now - last_pass):  # the time between passes, not our own work
                 self.safely(t.on_stall, now - last_pass, now)
             busy = drain(sources, CONTROL_BATCH, t.count_internal_error)
@@ -419,6 +422,9 @@ class TrackerService:
                 busy = True
                 self.safely(self.declare_tokens)
             last_pass = self.clock()
+            off_cpu = stopped_within(last_pass - start, self.cpu_clock() - cpu)
+            if stalled(off_cpu):  # stopped or starved in the middle of this pass
+                self.safely(t.on_stall, off_cpu, last_pass)
             if busy:
                 idle_wait = IDLE_WAIT_MIN_S
             elif not poses.wait(idle_wait):

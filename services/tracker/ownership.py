@@ -93,5 +93,19 @@ def route_pose(owned: bool, tracked: bool, acquiring: bool, settling: bool) -> s
 
 
 def stalled(gap_s: float) -> bool:
-    """True when the loop's passes were ``gap_s`` apart: long enough for a stall."""
+    """True when the loop's passes were ``gap_s`` apart, or a pass spent ``gap_s`` not running
+    (:func:`stopped_within`): long enough for a stall."""
     return gap_s > STALL_S
+
+
+def stopped_within(wall_s: float, cpu_s: float) -> float:
+    """At least how many seconds of a pass of ``wall_s`` the process was stopped (or the
+    machine starved it), given the CPU seconds ``cpu_s`` all its threads used meanwhile: a stop
+    in the middle of a pass, which the gap between passes does not show (the pass ends, and
+    the next one starts, after the stop). Threads of the process that wait for each other
+    (the interpreter lock) do not count: another one runs meanwhile.
+
+    >>> stopped_within(3.2, 0.01), stopped_within(0.002, 0.002)
+    (3.19, 0.0)
+    """
+    return round(max(wall_s - cpu_s, 0.0), 9)

@@ -11,7 +11,7 @@ import pytest
 from services.tracker import channels, handover, ownership, peers, tracking
 from services.tracker.channels import Channel
 from services.tracker.fetcher import Fetched
-from services.tracker.ownership import KEEP, TRACK, WAIT, route_pose, stalled
+from services.tracker.ownership import KEEP, TRACK, WAIT, route_pose, stalled, stopped_within
 from services.tracker.service import Tracker
 from services.tracker.settings import Settings, default, load_settings
 from services.tracker.tracking import track_pose
@@ -50,6 +50,14 @@ def test_where_a_pose_goes(
 
 def test_a_stall_is_a_gap_over_a_second() -> None:
     assert not stalled(1.0) and stalled(1.01)
+
+
+def test_a_stop_in_the_middle_of_a_pass_is_a_stall() -> None:
+    """A pass that took 3 s in which the process ran 10 ms of CPU was stopped in the middle; a
+    pass in which its threads ran 2.5 s (the loop's own work, or another thread's) was not."""
+    assert stalled(stopped_within(3.0, 0.01))
+    assert not stalled(stopped_within(3.0, 2.5))
+    assert stopped_within(0.001, 0.002) == 0.0  # CPU and wall clocks differ in resolution
 
 
 def pose(t_s: float, x_m: float) -> bytes:

@@ -248,6 +248,12 @@ class Watch:
         with self.lock:
             return sum(h[-1][1].get("poses_handled", 0) for h in self.counters.values() if h)
 
+    def stalls(self) -> int:
+        """Stalls the trackers have counted so far (latest counters): times their serving loop
+        did not run for over a second, which a healthy run never has."""
+        with self.lock:
+            return sum(h[-1][1].get("stalls", 0) for h in self.counters.values() if h)
+
     def history(self) -> list[tuple[float, int]]:
         """``(time, poses handled by all trackers)`` at every stats message."""
         with self.lock:
@@ -783,6 +789,7 @@ def report(
         f"missing), {thr['rate']:.0f} poses/s; floor 35,000: {thr['rate'] / BURST_FLOOR:.2f}x"
     )
     print(f"  trackers' CPU per pose handled: {thr['cpu_us']:.1f} us")
+    print(f"stalls the trackers counted over both phases: {watch.stalls()}")
     if args.workers == 1000 and args.rate_hz == 2.0:
         print(f"  p99 at 1,000 workers x 2 Hz against the 2 ms floor: {p99 / P99_FLOOR_MS:.2f}x")
     return {

@@ -105,7 +105,7 @@ def stopped_within(wall_s: float, cpu_s: float) -> float:
     the next one starts, after the stop). Threads of the process that wait for each other
     (the interpreter lock) do not count: another one runs meanwhile.
 
-    >>> stopped_within(3.2, 0.01), stopped_within(0.002, 0.002)
-    (3.19, 0.0)
+    >>> stopped_within(3.5, 0.25), stopped_within(0.002, 0.003)
+    (3.25, 0.0)
     """
-    return round(max(wall_s - cpu_s, 0.0), 9)
+    return max(wall_s - cpu_s, 0.0)

@@ -264,18 +264,26 @@ class IdealObserver:
         cells, prefix = self.cells_of(walk)
         noise = self._noise_log_likelihoods(walk, cells, prefix)
         stand = self._stand_log_likelihoods(prefix)
-        joints = {
-            "shortest": lambda: self._directed_log_joint(cells, 0.0),
-            "noisy": lambda: self._directed_log_joint(cells, 0.0),
-            "suboptimal": lambda: self._directed_log_joint(cells, self.cfg.detour_p),
-            "change": lambda: self._change_log_joint(cells),
-        }
+        joints: dict[str, FloatArray] = {}
+
+        def joint(kind: str) -> FloatArray:  # shortest and noisy walks share the moves' rule
+            rule = "shortest" if kind == "noisy" else kind
+            if rule not in joints:
+                joints[rule] = (
+                    self._change_log_joint(cells)
+                    if rule == "change"
+                    else self._directed_log_joint(
+                        cells, self.cfg.detour_p if rule == "suboptimal" else 0.0
+                    )
+                )
+            return joints[rule]
+
         total: FloatArray | None = None
         for kind, share in prior.items():
             if share <= 0.0:
                 continue
             noisy = int(kind == "noisy")
-            term = joints[kind]()[prefix] + (math.log(share) + noise[noisy] + stand[noisy])[:, None]
+            term = joint(kind)[prefix] + (math.log(share) + noise[noisy] + stand[noisy])[:, None]
             total = term if total is None else np.logaddexp(total, term)
         if total is None:
             raise ValueError("the kind prior gives no kind a positive share")

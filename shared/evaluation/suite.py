@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Mapping
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -165,7 +166,8 @@ def evaluate_warehouse(
     cfg = cfg or WalkConfig()
     walks = warehouse_walks(lay, cfg, seed)
     ideal = IdealObserver(lay, cfg)
-    observers = {IDEAL: ideal.goal_posterior, IDEAL_UNTOLD: ideal.untold_posterior}
+    # a function of the walk alone: computed once, not once per variant
+    observers = {IDEAL: cache(ideal.goal_posterior), IDEAL_UNTOLD: cache(ideal.untold_posterior)}
     out: dict[str, Any] = {
         "dataset": {
             "suite": suite,

@@ -211,6 +211,9 @@ class WalkRun:
         irrational_first: ``method -> (T,)`` bool, ``irrational`` is the most likely state.
         rejections: Rejected poses by reason code.
         switch_row: Row of the first estimate revealed by a pose at or after the switch.
+        evidence_row: Of a change walk, the first row at or after ``switch_row`` whose step
+            moves off every shortest path (octile) to the old goal: the first step that
+            contradicts the old goal for a walker on shortest paths (``None``: none does).
     """
 
     walk: Walk
@@ -219,6 +222,7 @@ class WalkRun:
     irrational_first: dict[str, npt.NDArray[np.bool_]]
     rejections: Counter[str]
     switch_row: int | None
+    evidence_row: int | None = None
 
     @property
     def n_steps(self) -> int:
@@ -253,7 +257,7 @@ def run_walk(
     n = len(layout.goals)
     track = new_track(model)
     rejections: Counter[str] = Counter()
-    viterbi, obs, cells, detected, holds = [], [], [], [], []
+    viterbi, obs, cells, froms, detected, holds, moved = [], [], [], [], [], [], []
     index = layout.cell_index
     start = -1
     for pose in walk.poses:
@@ -268,6 +272,9 @@ def run_walk(
             viterbi.append(est.probabilities)
             obs.append(est.observation)
             cells.append(int(index[est.motion.next_cell[1], est.motion.next_cell[0]]))
+            (x0, y0), (x1, y1) = est.motion.cell, est.motion.next_cell
+            froms.append(int(index[y0, x0]))
+            moved.append(math.hypot(x1 - x0, y1 - y0))
             detected.append(est.motion.detected_t_s)
             holds.append(is_held_step(model.hmm, est.motion.action))
     empty = np.zeros((0, n + 2))
@@ -278,6 +285,11 @@ def run_walk(
         t_switch = walk.poses[walk.switch_pose].t_s
         later = [i for i, t in enumerate(detected) if t >= t_switch]
         switch_row = later[0] if later else None
+    evidence_row = None
+    if switch_row is not None and walk.first_goal is not None:
+        evidence_row = first_step_off_paths(
+            dists["cost8"][walk.first_goal], froms, cells, moved, switch_row
+        )
     names = model.state_names
     irr = names.index("irrational")
     probs = {
@@ -303,7 +315,41 @@ def run_walk(
         },
         rejections=rejections,
         switch_row=switch_row,
+        evidence_row=evidence_row,
     )
+
+
+def first_step_off_paths(
+    dist: FloatArray,
+    froms: Sequence[int],
+    cells: Sequence[int],
+    moved: Sequence[float],
+    from_row: int,
+) -> int | None:
+    """The first step at or after ``from_row`` that leaves every shortest path to a goal.
+
+    Args:
+        dist: ``(C,)`` octile distance of each cell to the goal, cells (``< 0``: unreachable).
+        froms: ``(T,)`` cell index each step started from.
+        cells: ``(T,)`` cell index each step ended in.
+        moved: ``(T,)`` length of each step's move, cells (0 for a turn or ``stay``).
+        from_row: First row to look at.
+
+    Returns:
+        The row of the first step that moved and did not bring the walker closer by exactly
+        the move's length (a detour, a side step or a step back), or ``None``.
+
+    >>> d = np.array([2.0, 1.0, 0.0, 1.0])  # four cells in a row, goal at cell 2
+    >>> first_step_off_paths(d, [0, 1, 1, 2], [1, 1, 2, 3], [1.0, 0.0, 1.0, 1.0], 0)
+    3
+    """
+    for r in range(max(from_row, 0), len(cells)):
+        if moved[r] <= 0.0:
+            continue
+        before, after = dist[froms[r]], dist[cells[r]]
+        if before < 0 or after < 0 or after + moved[r] > before + 1e-9 * max(1.0, before):
+            return r
+    return None
 
 
 def run_walks(
@@ -378,6 +424,36 @@ def goal_scores(runs: Sequence[WalkRun], method: str) -> dict[str, Any]:
     }
 
 
+def top1_covariance(runs: Sequence[WalkRun], methods: Sequence[str]) -> dict[str, Any]:
+    """The sample covariance of the methods' per-walk top-1 credits, at each checkpoint.
+
+    The methods are scored on the same walks, so a difference between two of them (or any
+    weighted sum) has the standard error ``sqrt(w^T C w / n)``, ``C`` this covariance and
+    ``n`` the walks: the error of a paired comparison, smaller than that of two separate
+    means when the methods tend to get the same walks right.
+
+    Returns:
+        ``{"methods": [...], "n_walks": n, "checkpoints": {"0.25": (M, M) nested lists, ...}}``;
+        a checkpoint's matrix is ``None`` with fewer than two walks.
+    """
+    labelled = [r for r in runs if r.walk.true_goal is not None and r.n_steps > 0]
+    out: dict[str, Any] = {"methods": list(methods), "n_walks": len(labelled), "checkpoints": {}}
+    for f in CHECKPOINTS:
+        credits = np.array(
+            [
+                [
+                    m.top1_credit(r.probs[meth][m.checkpoint_row(r.n_steps, f)], r.walk.true_goal)
+                    for meth in methods
+                ]
+                for r in labelled
+                if r.walk.true_goal is not None
+            ]
+        ).reshape(len(labelled), len(methods))
+        cov = np.cov(credits, rowvar=False, ddof=1).reshape(len(methods), len(methods))
+        out["checkpoints"][f"{f:.2f}"] = cov.tolist() if len(labelled) > 1 else None
+    return out
+
+
 def irrational_scores(
     runs: Sequence[WalkRun], method: str, goal_kinds: Sequence[str]
 ) -> dict[str, Any]:
@@ -410,9 +486,17 @@ def irrational_scores(
 
 
 def change_scores(runs: Sequence[WalkRun], method: str) -> dict[str, Any]:
-    """Change-of-mind delays (steps) of one method."""
+    """Change-of-mind delays (steps) of one method.
+
+    ``old_goal_dropped``: on the walks where the method named the old goal first when the
+    worker changed his mind, the steps from the switch until it is first no longer; and the
+    same counted from the first step off every shortest path to the old goal
+    (``WalkRun.evidence_row``; negative: dropped before that step, from how the walk turned
+    while still on such a path), over the walks that have such a step.
+    """
     delays: list[float | None] = []
     drops: list[float | None] = []
+    after: list[float | None] = []  # the drop counted from the first step off the old goal's paths
     for r in runs:
         if r.walk.kind != "change" or r.switch_row is None or r.walk.true_goal is None:
             continue
@@ -426,6 +510,9 @@ def change_scores(runs: Sequence[WalkRun], method: str) -> dict[str, Any]:
         ):  # only walks where the method named the old goal when the worker changed his mind
             o = m.first_loses_first(r.probs[method], r.walk.first_goal, r.switch_row)
             drops.append(None if o is None else float(o))
+            if r.evidence_row is not None:
+                lag = r.evidence_row - r.switch_row
+                after.append(None if o is None else float(o - lag))
 
     def share_within_5(values: list[float | None]) -> float | None:
         within = [float(v is not None and v <= 5) for v in values]
@@ -443,6 +530,12 @@ def change_scores(runs: Sequence[WalkRun], method: str) -> dict[str, Any]:
             "never": sum(d is None for d in drops),
             "share_within_5": share_within_5(drops),
             "delays": drops,
+            "after_first_step_off_its_paths": {
+                "n_walks": len(after),
+                "median_steps": m.median_with_never(after),
+                "never": sum(d is None for d in after),
+                "delays": after,
+            },
         },
     }
 

@@ -25,6 +25,14 @@ def _num(x: Any, digits: int = 3) -> str:
     return f"{x:.{digits}f}"
 
 
+def _margin(row: dict[str, Any]) -> str:
+    """``+0.125 ± 0.041``: a check's margin and its standard error (``n/a`` where missing)."""
+    if row.get("margin") is None:
+        return "n/a"
+    text = f"{row['margin']:+.3f}"
+    return text if row.get("se") is None else f"{text} ± {row['se']:.3f}"
+
+
 def _accuracy_table(variants: dict[str, Any]) -> list[str]:
     head = ["method", "variant"] + [f"top-1 @{int(f * 100)}%" for f in CHECKPOINTS]
     head += ["conv. median", "never", "Brier @50%", "log-loss @50%"]
@@ -107,6 +115,7 @@ def warehouse_markdown(section: dict[str, Any]) -> list[str]:
         "old goal dropped: walks",
         "median",
         "share ≤ 5 steps",
+        "median from the first step off its paths",
     ]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for meth in ALL_METHODS:
@@ -132,6 +141,12 @@ def warehouse_markdown(section: dict[str, Any]) -> list[str]:
                 f"{ch['old_goal_dropped']['n_walks']}/{ch['n_walks']}",
                 _num(ch["old_goal_dropped"]["median_steps"], 1),
                 _num(ch["old_goal_dropped"]["share_within_5"], 2),
+                _num(
+                    ch["old_goal_dropped"]
+                    .get("after_first_step_off_its_paths", {})
+                    .get("median_steps"),
+                    1,
+                ),
             ]
             lines.append("| " + " | ".join(row) + " |")
     lines.append("")
@@ -166,15 +181,15 @@ def summary_markdown(report: dict[str, Any], recommended: str | None) -> list[st
         return lines
     lines += [f"## Floors, aims and calibration of `{recommended}`", ""]
     lines += [
-        "| suite | seed | kind | check | value | target | met |",
-        "|---|---|---|---|---|---|---|",
+        "| suite | seed | kind | check | value | target | margin ± SE | met |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in summary.floors_and_aims(report, recommended):
         met = {True: "yes", False: "**no**", None: "n/a"}[r["met"]]
         target = "n/a" if r["target"] is None else _num(r["target"])
         lines.append(
             f"| {r['suite']} | {r['seed']} | {r['kind']} | {r['check']} | "
-            f"{_num(r['value'])} | {target} | {met} |"
+            f"{_num(r['value'])} | {target} | {_margin(r)} | {met} |"
         )
     lines.append("")
     return lines

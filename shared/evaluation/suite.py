@@ -33,6 +33,7 @@ from shared.evaluation.harness import (
     methods_of,
     rejection_counts,
     run_walks,
+    top1_covariance,
 )
 from shared.evaluation.ideal import IdealObserver
 from shared.evaluation.synthetic import (
@@ -105,6 +106,7 @@ def evaluate_thor(
                 "true_goal_counts": _goal_counts(runs, lay.goal_ids),
             },
             "methods": _methods(runs),
+            "top1_covariance": top1_covariance(runs, methods_of(runs)),
             "seconds": time.perf_counter() - start,
         }
     return out
@@ -196,6 +198,7 @@ def evaluate_warehouse(
             "without_steps": sum(r.n_steps == 0 for r in runs),
             "rejected_poses": rejection_counts(runs),
             "methods": _methods(directed),
+            "top1_covariance": top1_covariance(directed, methods_of(directed)),
             "by_kind_top1": {
                 k: {
                     meth: goal_scores([r for r in runs if r.walk.kind == k], meth)["checkpoints"]

@@ -6,12 +6,14 @@ Pure functions over the report mapping that ``aislesight evaluate`` writes (``re
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from typing import Any
 
 from shared.evaluation.harness import BASELINES, CHECKPOINTS, IDEAL, IDEAL_UNTOLD
 
 CP = tuple(f"{f:.2f}" for f in CHECKPOINTS)
+EVIDENCE_DROP = "old goal dropped ≤ 2 steps after the first step off its shortest paths (median)"
 
 
 def sections(report: dict[str, Any]) -> Iterator[tuple[str, str, dict[str, Any]]]:
@@ -33,16 +35,42 @@ def top1(methods: dict[str, Any], meth: str, cp: str) -> float | None:
     return None if value is None else float(value)
 
 
-def best_baseline(methods: dict[str, Any], cp: str, key: str = "top1") -> float | None:
-    """The best cost baseline's value at a checkpoint (highest top-1, lowest Brier/log-loss)."""
-    vals = [
-        float(methods[b]["checkpoints"][cp][key])
+def best_baseline_name(methods: dict[str, Any], cp: str, key: str = "top1") -> str | None:
+    """The cost baseline with the best value at a checkpoint (highest top-1, lowest
+    Brier/log-loss; the first of :data:`BASELINES` on a tie)."""
+    vals = {
+        b: float(methods[b]["checkpoints"][cp][key])
         for b in BASELINES
         if b in methods and methods[b]["checkpoints"][cp][key] is not None
-    ]
+    }
     if not vals:
         return None
-    return max(vals) if key == "top1" else min(vals)
+    sign = 1.0 if key == "top1" else -1.0
+    return max(vals, key=lambda b: sign * vals[b])
+
+
+def best_baseline(methods: dict[str, Any], cp: str, key: str = "top1") -> float | None:
+    """The best cost baseline's value at a checkpoint (highest top-1, lowest Brier/log-loss)."""
+    name = best_baseline_name(methods, cp, key)
+    return None if name is None else float(methods[name]["checkpoints"][cp][key])
+
+
+def paired_se(variant: dict[str, Any], weights: dict[str, float], cp: str) -> float | None:
+    """Standard error of ``Σ_m w_m top-1(m)`` over the walks all methods were scored on.
+
+    From the variant's ``top1_covariance`` (:func:`shared.evaluation.harness.top1_covariance`):
+    ``sqrt(w^T C w / n)``. ``None`` where the covariance or a method is missing.
+    """
+    cov = variant.get("top1_covariance")
+    if not cov or cov["checkpoints"].get(cp) is None or not cov["n_walks"]:
+        return None
+    names = cov["methods"]
+    if any(meth not in names for meth in weights):
+        return None
+    w = [weights.get(meth, 0.0) for meth in names]
+    c = cov["checkpoints"][cp]
+    var = sum(w[i] * c[i][j] * w[j] for i in range(len(w)) for j in range(len(w)))
+    return math.sqrt(max(var, 0.0) / cov["n_walks"])
 
 
 def share_of_ideal(methods: dict[str, Any], meth: str, cp: str) -> float | None:
@@ -52,16 +80,27 @@ def share_of_ideal(methods: dict[str, Any], meth: str, cp: str) -> float | None:
 
 
 def _check(
-    name: str, value: float | None, target: float | None, higher: bool = True
+    name: str,
+    value: float | None,
+    target: float | None,
+    higher: bool = True,
+    se: float | None = None,
 ) -> dict[str, Any]:
     met = None  # no target: not measurable here
     if target is not None:  # a missing value is a delay of "never" or no walk: missed
         met = value is not None and (value >= target - 1e-12 if higher else value <= target + 1e-12)
-    return {"check": name, "value": value, "target": target, "met": met}
+    margin = None
+    if value is not None and target is not None:
+        margin = value - target if higher else target - value
+    return {"check": name, "value": value, "target": target, "met": met, "margin": margin, "se": se}
 
 
 def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]]:
     """Every floor and aim of the recommended variant, per suite and seed.
+
+    Rows of kind ``evidence`` count the old goal's drop from the first step that leaves every
+    shortest path to it, not from the switch: the steps a walk stays on a shortest path to
+    both goals after the switch are steps no observer can see the change in.
 
     Rows of kind ``reference`` ask the same of the ideal observer not told the kind
     (:mod:`shared.evaluation.ideal`: the best reading of the generator's mix of goal-directed
@@ -71,7 +110,10 @@ def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]
 
     Returns:
         Rows ``{"suite", "seed", "kind" (floor/aim/reference/calibration), "check", "value",
-        "target", "met"}``; ``met`` is ``None`` where a value is missing.
+        "target", "met", "margin", "se"}``; ``met`` is ``None`` where a value is missing;
+        ``margin`` is how far the value is on the right side of the target (negative: missed);
+        ``se`` is the standard error of the margin of a top-1 check against a baseline (the
+        walks are the same for every method: :func:`paired_se`), ``None`` for the others.
     """
     rows: list[dict[str, Any]] = []
 
@@ -85,11 +127,13 @@ def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]
         meths = v["methods"]
         for cp in CP:
             name = f"top-1 @{int(float(cp) * 100)}% ≥ best cost baseline"
+            best = best_baseline_name(meths, cp)
+            se = None if best is None else paired_se(v, {"engine": 1.0, best: -1.0}, cp)
             add(
                 suite,
                 seed,
                 "floor",
-                _check(name, top1(meths, "engine", cp), best_baseline(meths, cp)),
+                _check(name, top1(meths, "engine", cp), best_baseline(meths, cp), se=se),
             )
         if suite == "thor":
             add(suite, seed, "aim", _check("top-1 @50% ≥ 0.80", top1(meths, "engine", "0.50"), 0.8))
@@ -99,7 +143,12 @@ def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]
             base, ideal = best_baseline(meths, cp), top1(meths, IDEAL, cp)
             target = None if base is None or ideal is None else base + 0.5 * (ideal - base)
             name = f"top-1 @{int(float(cp) * 100)}% ≥ half-way to the ideal observer"
-            add(suite, seed, "floor", _check(name, top1(meths, "engine", cp), target))
+            best = best_baseline_name(meths, cp)
+            weights = {"engine": 1.0, IDEAL: -0.5}
+            if best is not None:
+                weights[best] = -0.5
+            se = paired_se(v, weights, cp)
+            add(suite, seed, "floor", _check(name, top1(meths, "engine", cp), target, se=se))
         irr = v["irrational"]["engine"]
         add(suite, seed, "floor", _check("irrational AUROC ≥ 0.95", irr["auroc_max"], 0.95))
         add(
@@ -111,6 +160,11 @@ def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]
         add(
             suite, seed, "floor", _check("old goal dropped ≤ 2 steps (median)", dropped, 2.0, False)
         )
+        off = ch["engine"]["old_goal_dropped"].get("after_first_step_off_its_paths", {})
+        add(
+            suite, seed, "evidence",
+            _check(EVIDENCE_DROP, off.get("median_steps"), 2.0, higher=False),
+        )  # fmt: skip
         shortest = v["by_kind_top1"]["shortest"]
         eng, ide = shortest["engine"]["0.75"]["top1"], shortest.get(IDEAL, {}).get("0.75", {})
         ide_v = ide.get("top1") if ide else None
@@ -131,10 +185,16 @@ def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]
             for cp in CP:
                 name = f"{ref}: top-1 @{int(float(cp) * 100)}% ≥ best cost baseline"
                 value = top1(meths, IDEAL_UNTOLD, cp)
-                add(suite, seed, "reference", _check(name, value, best_baseline(meths, cp)))
+                best = best_baseline_name(meths, cp)
+                se = None if best is None else paired_se(v, {IDEAL_UNTOLD: 1.0, best: -1.0}, cp)
+                add(suite, seed, "reference", _check(name, value, best_baseline(meths, cp), se=se))
             drop = ch.get(IDEAL_UNTOLD, {}).get("old_goal_dropped", {}).get("median_steps")
             name = f"{ref}: old goal dropped ≤ 2 steps (median)"
             add(suite, seed, "reference", _check(name, drop, 2.0, higher=False))
+            off = ch.get(IDEAL_UNTOLD, {}).get("old_goal_dropped", {})
+            off = off.get("after_first_step_off_its_paths", {})
+            name = f"{ref}: {EVIDENCE_DROP}"
+            add(suite, seed, "reference", _check(name, off.get("median_steps"), 2.0, higher=False))
         for key, label in (("brier", "Brier"), ("log_loss", "log-loss")):
             add(
                 suite, seed, "calibration",

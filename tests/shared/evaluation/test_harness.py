@@ -145,7 +145,10 @@ def test_warehouse_suite_and_report(small_warehouse: Layout, tmp_path: Path) -> 
         and "| ideal observer | on g99's steps |" in text
         and "| ideal observer, kind not told | on g99's steps |" in text
         and "| reference | ideal observer, kind not told: old goal dropped" in text
+        and "| evidence | old goal dropped ≤ 2 steps after the first step off" in text
+        and "| margin ± SE |" in text
     )
+    assert " ± " in text.split("Floors, aims and calibration")[1]  # the top-1 checks have one
     assert "Floors, aims and calibration of `g99`" in text
     json.dumps(report)
     plot_accuracy(report, tmp_path / "a.png")
@@ -261,3 +264,97 @@ def test_the_builder_gives_the_stored_tables_with_or_without_a_cache(tmp_path: P
     for name in ("q", "v", "theta_goal"):
         assert np.array_equal(getattr(plain, name), getattr(cached, name)), name
         assert np.array_equal(getattr(cached, name), getattr(again, name)), name
+
+
+def test_first_step_off_paths_finds_the_first_detour() -> None:
+    import doctest
+
+    from shared.evaluation import harness
+    from shared.evaluation.harness import first_step_off_paths
+
+    finder = doctest.DocTestFinder()
+    runner = doctest.DocTestRunner()
+    for test in finder.find(harness.first_step_off_paths, globs={"np": np, **vars(harness)}):
+        runner.run(test)
+    assert runner.failures == 0 and runner.tries == 2
+    # octile distances to a goal at (2, 2) on an open 3 x 3 floor, cells y * 3 + x
+    dist = np.array([max(abs(2 - x), abs(2 - y)) + (math.sqrt(2) - 1) * min(abs(2 - x), abs(2 - y))
+                     for y in range(3) for x in range(3)])  # fmt: skip
+    diag, straight = math.sqrt(2.0), 1.0
+    # (0,1) -> (1,2) diagonal, (1,2) -> (2,2) east: a shortest path
+    assert first_step_off_paths(dist, [3, 7], [7, 8], [diag, straight], 0) is None
+    # (0,1) -> (1,1) east is on another shortest path; (1,1) -> (0,1) is a step back; a turn
+    # on the spot (no move) is never off the paths
+    froms, tos, moved = [3, 4, 4, 3], [4, 4, 3, 4], [straight, 0.0, straight, straight]
+    assert first_step_off_paths(dist, froms, tos, moved, 0) == 2
+    assert first_step_off_paths(dist, froms, tos, moved, 3) is None
+    # (0,0) -> (1,0) east is not: the diagonal alone is the shortest way from (0,0)
+    assert first_step_off_paths(dist, [0], [1], [straight], 0) == 0
+    unreachable = dist.copy()
+    unreachable[5] = -1.0
+    assert first_step_off_paths(unreachable, [4], [5], [straight], 0) == 0
+
+
+def test_evidence_row_is_the_first_step_away_from_the_old_goal(model: IntentModel) -> None:
+    west = run_walk(model, Walk("w", "change", straight_east(), 0, first_goal=1, switch_pose=3))
+    assert west.switch_row == 2 and west.evidence_row == 2  # every step east leaves "west"
+    east = run_walk(model, Walk("e", "change", straight_east(), 1, first_goal=0, switch_pose=3))
+    assert east.evidence_row is None  # walking east never leaves a shortest path to "east"
+    plain = run_walk(model, Walk("s", "shortest", straight_east(), 0))
+    assert plain.evidence_row is None
+
+
+def test_the_drop_is_also_counted_from_the_first_step_off_the_old_goals_paths() -> None:
+    from collections import Counter
+
+    from shared.evaluation.harness import WalkRun, change_scores
+
+    probs = np.array([[0.8, 0.2], [0.7, 0.3], [0.6, 0.4], [0.3, 0.7], [0.2, 0.8]])
+    walk = Walk("c", "change", (), true_goal=1, first_goal=0, switch_pose=0)
+    late = WalkRun(walk, {"engine": probs}, {}, {}, Counter(), switch_row=1, evidence_row=2)
+    early = WalkRun(walk, {"engine": probs}, {}, {}, Counter(), switch_row=1, evidence_row=4)
+    none = WalkRun(walk, {"engine": probs}, {}, {}, Counter(), switch_row=1)
+    dropped = change_scores([late, early, none], "engine")["old_goal_dropped"]
+    assert dropped["delays"] == [2.0, 2.0, 2.0]  # first no longer at row 3
+    after = dropped["after_first_step_off_its_paths"]
+    assert after["delays"] == [1.0, -1.0] and after["n_walks"] == 2  # the third has no such step
+    assert after["median_steps"] == 0.0
+
+
+def test_paired_standard_error_is_that_of_the_per_walk_differences() -> None:
+    from collections import Counter
+
+    from shared.evaluation.harness import WalkRun, top1_covariance
+    from shared.evaluation.summary import paired_se
+
+    rng = np.random.default_rng(3)
+    runs = []
+    for i in range(30):
+        walk = Walk(f"w{i}", "shortest", (), true_goal=int(rng.integers(3)))
+        probs = {meth: rng.dirichlet(np.ones(3), size=5) for meth in ("engine", "cost8", "ideal")}
+        probs["cost8"][:, 2] = probs["cost8"][:, 1]  # ties, split in the credit
+        runs.append(WalkRun(walk, probs, {}, {}, Counter(), switch_row=None))
+    cov = top1_covariance(runs, ("engine", "cost8", "ideal"))
+    assert cov["n_walks"] == 30
+    from shared.evaluation import metrics as m
+
+    for cp in ("0.25", "1.00"):
+        credit = {
+            meth: np.array(
+                [
+                    m.top1_credit(r.probs[meth][m.checkpoint_row(5, float(cp))], r.walk.true_goal)
+                    for r in runs
+                ]
+            )
+            for meth in ("engine", "cost8", "ideal")
+        }
+        diff = credit["engine"] - credit["cost8"]
+        v = {"top1_covariance": cov}
+        assert paired_se(v, {"engine": 1.0, "cost8": -1.0}, cp) == pytest.approx(
+            diff.std(ddof=1) / math.sqrt(30)
+        )
+        half = credit["engine"] - 0.5 * credit["cost8"] - 0.5 * credit["ideal"]
+        weights = {"engine": 1.0, "cost8": -0.5, "ideal": -0.5}
+        assert paired_se(v, weights, cp) == pytest.approx(half.std(ddof=1) / math.sqrt(30))
+    assert paired_se({"top1_covariance": cov}, {"engine": 1.0, "cost": -1.0}, "0.25") is None
+    assert paired_se({}, {"engine": 1.0}, "0.25") is None

@@ -10,6 +10,8 @@ import math
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
+
 from shared.evaluation.harness import BASELINES, CHECKPOINTS, IDEAL, IDEAL_UNTOLD
 
 CP = tuple(f"{f:.2f}" for f in CHECKPOINTS)
@@ -67,9 +69,8 @@ def paired_se(variant: dict[str, Any], weights: dict[str, float], cp: str) -> fl
     names = cov["methods"]
     if any(meth not in names for meth in weights):
         return None
-    w = [weights.get(meth, 0.0) for meth in names]
-    c = cov["checkpoints"][cp]
-    var = sum(w[i] * c[i][j] * w[j] for i in range(len(w)) for j in range(len(w)))
+    w = np.array([weights.get(meth, 0.0) for meth in names])
+    var = float(w @ np.asarray(cov["checkpoints"][cp]) @ w)
     return math.sqrt(max(var, 0.0) / cov["n_walks"])
 
 
@@ -109,8 +110,8 @@ def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]
     dropped sooner on walks that keep to it).
 
     Returns:
-        Rows ``{"suite", "seed", "kind" (floor/aim/reference/calibration), "check", "value",
-        "target", "met", "margin", "se"}``; ``met`` is ``None`` where a value is missing;
+        Rows ``{"suite", "seed", "kind" (floor/aim/evidence/reference/calibration), "check",
+        "value", "target", "met", "margin", "se"}``; ``met`` is ``None`` where a value is missing;
         ``margin`` is how far the value is on the right side of the target (negative: missed);
         ``se`` is the standard error of the margin of a top-1 check against a baseline (the
         walks are the same for every method: :func:`paired_se`), ``None`` for the others.
@@ -144,10 +145,8 @@ def floors_and_aims(report: dict[str, Any], variant: str) -> list[dict[str, Any]
             target = None if base is None or ideal is None else base + 0.5 * (ideal - base)
             name = f"top-1 @{int(float(cp) * 100)}% ≥ half-way to the ideal observer"
             best = best_baseline_name(meths, cp)
-            weights = {"engine": 1.0, IDEAL: -0.5}
-            if best is not None:
-                weights[best] = -0.5
-            se = paired_se(v, weights, cp)
+            weights = {"engine": 1.0, IDEAL: -0.5, **({} if best is None else {best: -0.5})}
+            se = None if target is None else paired_se(v, weights, cp)
             add(suite, seed, "floor", _check(name, top1(meths, "engine", cp), target, se=se))
         irr = v["irrational"]["engine"]
         add(suite, seed, "floor", _check("irrational AUROC ≥ 0.95", irr["auroc_max"], 0.95))
